@@ -1,0 +1,185 @@
+"""The ``formtrack`` command: a thin layer over the Python API.
+
+Every user error (bad scenario, missing file, unknown preset, bad option) ends with one line
+on stderr and exit status 2, and nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from formtrack import __version__
+from formtrack.errors import FormtrackError
+
+DEFAULT_SCENARIO = "paper-fig5a"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _progress_bar(total: float, label: str) -> tuple[Callable[[float], None], Callable[[], None]]:
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=total,
+        desc=label,
+        unit="s sim",
+        delay=1.0,
+        disable=None,
+        leave=False,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:g} s [{elapsed}<{remaining}]",
+    )
+
+    def update(t: float) -> None:
+        bar.update(min(t, total) - bar.n)
+
+    return update, bar.close
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from formtrack.runs import check_output_folder, run_scenario
+    from formtrack.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.out is not None:
+        check_output_folder(args.out, args.force)
+    update, close = _progress_bar(scenario.simulation.t_final, scenario.name or "run")
+    try:
+        result = run_scenario(
+            scenario, args.out, figures=not args.no_figures, force=args.force, progress=update
+        )
+    finally:
+        close()
+    if not args.quiet:
+        print(_summary(result))
+    return 0
+
+
+def _summary(result: Any) -> str:
+    m, traj = result.metrics, result.trajectory
+    rows = [
+        (
+            "scenario",
+            f"{result.scenario.name or '(unnamed)'}: {traj.metadata.get('law')}, "
+            f"n = {m.n_robots}, t_f = {m.t_final:g} s",
+        ),
+        (
+            "engine",
+            f"{traj.metadata.get('engine')} ({traj.metadata.get('solver', '-')}), "
+            f"{result.wall_time:.2f} s",
+        ),
+        ("e_tilde", f"{m.e_tilde:.6g}"),
+        ("delta_tilde", "-" if m.delta_tilde is None else f"{m.delta_tilde:.6g}"),
+        ("final_error_norm", f"{m.final_error_norm:.6g}"),
+        (
+            "steady_state_amplitude",
+            "  ".join(f"R{i + 1} {a:.4g}" for i, a in enumerate(m.steady_state_amplitude)),
+        ),
+        ("wrote", str(result.folder)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from formtrack.presets import preset_descriptions, preset_path
+    from formtrack.scenario import load_scenario
+
+    if args.show:
+        load_scenario(args.show)  # validates, and names close presets on a typo
+        print(preset_path(args.show).read_text(encoding="utf-8"), end="")
+        return 0
+    items = preset_descriptions()
+    width = max(len(k) for k in items)
+    for name, text in items.items():
+        print(f"{name:<{width}}  {text}")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from formtrack.scenario import load_scenario
+
+    s = load_scenario(args.scenario)
+    law = s.build_law()
+    print(
+        f"ok: {s.name or args.scenario}: {s.n_robots} {s.robots.model} robots, {law.label}, "
+        f"{s.path.type} path, {s.simulation.mode} t_f = {s.simulation.t_final:g} s"
+    )
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from formtrack.reproduce import reproduce
+    from formtrack.runs import check_output_folder
+
+    check_output_folder(args.out, args.force)
+    report = reproduce(args.out, progress=not args.quiet)
+    if not args.quiet:
+        print(f"wrote {report}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``formtrack``."""
+    p = _Parser(prog="formtrack", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--version", action="version", version=f"formtrack {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="simulate a scenario file or preset and write a run folder")
+    r.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"scenario YAML file or preset name (default: {DEFAULT_SCENARIO})",
+    )
+    r.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: a new folder under runs/)"
+    )
+    r.add_argument(
+        "--force", action="store_true", help="replace the run files of a non-empty --out"
+    )
+    r.add_argument("--no-figures", action="store_true", help="skip figures/")
+    r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("scenarios", help="list the bundled presets")
+    s.add_argument("--show", metavar="PRESET", help="print one preset's YAML")
+    s.set_defaults(func=_cmd_scenarios)
+
+    v = sub.add_parser("validate", help="check a scenario file without running it")
+    v.add_argument("scenario")
+    v.set_defaults(func=_cmd_validate)
+
+    rp = sub.add_parser(
+        "reproduce", help="regenerate the paper's figures and Table 1 with a report"
+    )
+    rp.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
+    rp.add_argument("--force", action="store_true", help="replace files in a non-empty --out")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=_cmd_reproduce)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``formtrack`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except FormtrackError as exc:
+        print(f"formtrack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formtrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The exception tree of formtrack.
+
+Every error a user can cause is a :class:`FormtrackError`; the CLI turns one into a single line
+on stderr and exit status 2. Each subclass also derives from the builtin that fits it, so code
+that catches ``ValueError`` or ``OSError`` keeps working.
+"""
+
+from __future__ import annotations
+
+
+class FormtrackError(Exception):
+    """Base class of every error formtrack raises on purpose."""
+
+
+class ScenarioError(FormtrackError, ValueError):
+    """A scenario (file, preset or object) is malformed or invalid.
+
+    The message names the field path, the rule and the bad value, e.g.
+    ``control.k must be > 0, got -0.5``.
+    """
+
+
+class SafetyStop(FormtrackError):
+    """A safety rule stopped a run (watchdog, boundary, collision)."""
+
+
+class RobotLinkError(FormtrackError, OSError):
+    """A robot link (serial port, emulator, network) failed."""

@@ -1,0 +1,175 @@
+"""The formation graph: who follows whom, and at which offset (eq. (2)).
+
+The paper's formation is an open chain: follower R_i (i < n) holds the offset c_(i+1)i to
+R_(i+1), and the leader R_n follows the marching path m(t). The graph is kept explicit as a
+parent array, so a leader-rooted tree (each follower with one parent) is the same object.
+
+Rows are robots, 0-based: the paper's R_i is row ``i - 1``. Every function broadcasts over
+leading axes, so ``z`` may be ``(n, 2)``, ``(T, n, 2)`` or ``(B, n, 2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from formtrack._types import BoolArray, FloatArray, IntArray
+
+
+@dataclass(frozen=True, eq=False)
+class Formation:
+    """A leader-rooted formation tree.
+
+    Parameters
+    ----------
+    parents : (n,) int array
+        ``parents[i]`` is the row robot ``i`` follows; the leader has ``-1``.
+    offsets : (n, 2) float array
+        ``offsets[i]`` is the desired position of robot ``i`` relative to its parent, in metres
+        (the paper's c_(i+1)i); the leader's row is zero.
+    """
+
+    parents: IntArray
+    offsets: FloatArray
+
+    def __post_init__(self) -> None:
+        parents = np.asarray(self.parents, dtype=np.int64)
+        offsets = np.asarray(self.offsets, dtype=np.float64)
+        n = parents.shape[0]
+        if parents.ndim != 1 or offsets.shape != (n, 2):
+            raise ValueError(
+                f"parents must be (n,) and offsets (n, 2); got {parents.shape} and {offsets.shape}"
+            )
+        roots = np.flatnonzero(parents < 0)
+        if roots.size != 1:
+            raise ValueError(f"a formation needs exactly one leader (parent -1), got {roots.size}")
+        if np.any(parents >= n) or np.any(parents == np.arange(n)):
+            raise ValueError("parents must index other robots of the formation")
+        _check_reaches_leader(parents, int(roots[0]))
+        object.__setattr__(self, "parents", parents)
+        object.__setattr__(self, "offsets", offsets)
+
+    @classmethod
+    def chain(cls, offsets: FloatArray) -> Formation:
+        """The paper's open chain: R_i follows R_(i+1), R_n leads.
+
+        Parameters
+        ----------
+        offsets : (n - 1, 2) float array
+            c_21, c_32, ..., c_n(n-1): the position of R_i relative to R_(i+1).
+        """
+        c = np.asarray(offsets, dtype=np.float64).reshape(-1, 2)
+        n = c.shape[0] + 1
+        parents = np.append(np.arange(1, n), -1)
+        return cls(parents, np.vstack([c, np.zeros((1, 2))]))
+
+    @property
+    def n(self) -> int:
+        """Number of robots."""
+        return int(self.parents.shape[0])
+
+    @property
+    def leader(self) -> int:
+        """Row of the leader."""
+        return int(np.flatnonzero(self.parents < 0)[0])
+
+    @property
+    def followers(self) -> IntArray:
+        """Rows of the followers, in row order."""
+        return np.flatnonzero(self.parents >= 0)
+
+    @property
+    def is_chain(self) -> bool:
+        """True for the paper's chain: row i follows row i + 1 and the last row leads."""
+        n = self.n
+        return bool(np.array_equal(self.parents, np.append(np.arange(1, n), -1)))
+
+    @property
+    def has_followers(self) -> BoolArray:
+        """``(n,)`` mask of the robots some other robot follows (gamma2's velocity sources)."""
+        mask = np.zeros(self.n, dtype=bool)
+        mask[self.parents[self.parents >= 0]] = True
+        return mask
+
+    @cached_property
+    def levels(self) -> tuple[IntArray, ...]:
+        """Rows grouped by depth below the leader: ``levels[0]`` is the leader alone."""
+        return _depth_levels(self.parents)
+
+    def parent_values(self, x: FloatArray, root: FloatArray) -> FloatArray:
+        """Each robot's parent's row of ``x``; the leader gets ``root``.
+
+        Parameters
+        ----------
+        x : (..., n, d) array
+        root : (..., d) array
+            What the leader follows (m(t) for positions, dm/dt or phi_m for velocities).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        idx = np.where(self.parents < 0, 0, self.parents)
+        out = x[..., idx, :].copy()
+        out[..., self.leader, :] = root
+        return out
+
+    def desired(self, z: FloatArray, m: FloatArray) -> FloatArray:
+        """Desired positions z_i* of eq. (2): parent's position plus offset; m(t) for the leader.
+
+        Parameters
+        ----------
+        z : (..., n, 2) array of positions (m)
+        m : (..., 2) array, the marching path at the same instants
+        """
+        return self.parent_values(z, m) + self.offsets
+
+    def errors(self, z: FloatArray, m: FloatArray) -> FloatArray:
+        """Formation errors e_i = z_i - z_i* of eq. (8), shape ``(..., n, 2)``."""
+        return np.asarray(z, dtype=np.float64) - self.desired(z, m)
+
+    def accumulate(self, a: FloatArray) -> FloatArray:
+        """Solve ``u_i = a_i + u_parent(i)`` down the tree (``u_leader = a_leader``).
+
+        This is the recurrence of gamma2 with exact velocities, where each follower adds its
+        parent's velocity; it is a reversed cumulative sum on the chain.
+
+        Parameters
+        ----------
+        a : (..., n, d) array
+        """
+        a = np.asarray(a, dtype=np.float64)
+        if self.is_chain:
+            return np.flip(np.cumsum(np.flip(a, axis=-2), axis=-2), axis=-2)
+        u = a.copy()
+        for rows in self.levels[1:]:
+            u[..., rows, :] += u[..., self.parents[rows], :]
+        return u
+
+    def transfer_matrix(self) -> FloatArray:
+        """``(n, n)`` matrix ``P`` with ``P[i, parent(i)] = 1``: the parent map as a matrix."""
+        P = np.zeros((self.n, self.n))
+        f = self.followers
+        P[f, self.parents[f]] = 1.0
+        return P
+
+
+def _check_reaches_leader(parents: IntArray, leader: int) -> None:
+    # Pointer doubling: after ceil(log2 n) jumps every robot of a tree sits on the leader.
+    anc = np.where(parents < 0, leader, parents)
+    for _ in range(max(1, int(np.ceil(np.log2(max(parents.shape[0], 2))))) + 1):
+        anc = anc[anc]
+    if np.any(anc != leader):
+        raise ValueError("the parent map has a cycle: every follower must reach the leader")
+
+
+def _depth_levels(parents: IntArray) -> tuple[IntArray, ...]:
+    n = parents.shape[0]
+    depth = np.full(n, -1, dtype=np.int64)
+    depth[parents < 0] = 0
+    frontier = parents < 0
+    d = 0
+    while frontier.any():
+        d += 1
+        frontier = (parents >= 0) & frontier[np.where(parents < 0, 0, parents)] & (depth < 0)
+        depth[frontier] = d
+    return tuple(np.flatnonzero(depth == k) for k in range(int(depth.max()) + 1))

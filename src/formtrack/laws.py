@@ -1,0 +1,123 @@
+"""The formation-tracking control laws of eqs. (4), (5), (17) and (18): one implementation.
+
+Every engine (continuous, sampled, batched) and the live loop call :func:`control`. A law is
+a tracking term plus a feed-forward velocity:
+
+* tracking: ``-1/2 k d gamma_i/d z_i = -k (z_i - z_i*)`` for followers (gamma_i of eq. (3)
+  is ``||z_i - z_i*||^2``), ``-km (z_n - m)`` for the leader;
+* feed-forward: the leader always adds the path velocity (dm/dt, or its estimate phi_m);
+  followers add the path velocity (``gamma1``), their parent's velocity (``gamma2``) or
+  nothing (``none``, Remark 2).
+
+With exact velocities gamma2's parent velocity is the parent's own command, so the commands
+are solved down the tree (:meth:`Formation.accumulate`); with approximate velocities it is
+the parent's filter estimate phi_(i+1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from formtrack._types import BoolArray, FloatArray
+from formtrack.estimators import FilterInit
+from formtrack.formation import Formation
+
+LawName = Literal["gamma1", "gamma2", "none"]
+Velocities = Literal["exact", "approximate"]
+LAWS: tuple[LawName, ...] = ("gamma1", "gamma2", "none")
+
+
+@dataclass(frozen=True)
+class Law:
+    """A control law with its gains.
+
+    Parameters
+    ----------
+    name : {"gamma1", "gamma2", "none"}
+    velocities : {"exact", "approximate"}
+    k : follower gain (1/s), > 0
+    km : leader gain (1/s), > 0
+    tau : filter time constant (s), > 0; required for approximate velocities
+    filter_init : {"zero", "measured"}, the filters' initial state
+    """
+
+    name: LawName
+    velocities: Velocities
+    k: float
+    km: float
+    tau: float | None = None
+    filter_init: FilterInit = "zero"
+
+    def __post_init__(self) -> None:
+        if self.approximate and (self.tau is None or not self.tau > 0):
+            raise ValueError(f"approximate velocities need tau > 0, got {self.tau}")
+
+    @property
+    def approximate(self) -> bool:
+        """True when velocities are estimated by the filter."""
+        return self.velocities == "approximate"
+
+    @property
+    def label(self) -> str:
+        """Short human label, e.g. ``gamma1-approximate (tau=0.5)``."""
+        tail = f" (tau={self.tau:g})" if self.approximate and self.tau is not None else ""
+        return f"{self.name}-{self.velocities}{tail}"
+
+    def estimated_robots(self, formation: Formation) -> BoolArray:
+        """``(n,)`` mask of robots whose velocity this law estimates (gamma2-approximate)."""
+        if self.name == "gamma2" and self.approximate:
+            return formation.has_followers
+        return np.zeros(formation.n, dtype=bool)
+
+    def gains(self, formation: Formation) -> FloatArray:
+        """``(n,)`` tracking gains: k for followers, km for the leader."""
+        g = np.full(formation.n, float(self.k))
+        g[formation.leader] = self.km
+        return g
+
+
+def control(
+    law: Law,
+    formation: Formation,
+    z: FloatArray,
+    m: FloatArray,
+    v_path: FloatArray,
+    v_robots: FloatArray | None = None,
+) -> FloatArray:
+    """Velocity commands u of eqs. (4)/(5) (exact) and (17)/(18) (approximate).
+
+    Parameters
+    ----------
+    law, formation
+        The law and the formation graph.
+    z : (..., n, 2) array
+        Controlled points (positions of point robots, alpha_i of unicycles), m.
+    m : (..., 2) array
+        The marching path at the same instant, m.
+    v_path : (..., 2) array
+        The path velocity the law uses: dm/dt (exact) or its estimate phi_m, m/s.
+    v_robots : (..., n, 2) array or None
+        For gamma2 with approximate velocities, the estimates phi_i of the robots' velocities
+        (rows of robots no one follows are ignored). None for exact velocities: gamma2 then
+        uses each parent's actual command.
+
+    Returns
+    -------
+    u : (..., n, 2) array, m/s
+    """
+    v_path = np.asarray(v_path, dtype=np.float64)
+    u = -law.gains(formation)[:, None] * formation.errors(z, m)
+    u[..., formation.leader, :] += v_path
+    f = formation.followers
+    if law.name == "gamma1":
+        u[..., f, :] += v_path[..., None, :]
+    elif law.name == "gamma2":
+        if v_robots is None:
+            if law.approximate:
+                raise ValueError("gamma2 with approximate velocities needs v_robots")
+            return formation.accumulate(u)
+        u[..., f, :] += np.asarray(v_robots, dtype=np.float64)[..., formation.parents[f], :]
+    return u

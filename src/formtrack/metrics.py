@@ -1,0 +1,85 @@
+"""Performance metrics of a run, computed from its :class:`~formtrack.Trajectory`.
+
+The definitions follow Section 4 of the paper:
+
+* ``e_tilde = (1/t_f) int_0^t_f sqrt(sum_i ||e_i||^2) dt``;
+* ``delta_tilde = (1/t_f) int_0^t_f ||delta_(n+1)|| dt`` for gamma1 and
+  ``(1/t_f) int sqrt(sum_(i=2..n+1) ||delta_i||^2) dt`` for gamma2 (approximate velocities
+  only; the record's ``deltas`` already holds just the deltas the law estimates);
+* ``final_error_norm = sqrt(sum_i ||e_i(t_f)||^2)``;
+* ``steady_state_amplitude[i] = max ||e_i(t)||`` over ``t >= 0.75 t_f``.
+
+Integrals come from the engine's own accurate integration when it recorded one
+(``Trajectory.integrals``), else from the trapezoidal rule over the samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from formtrack._types import FloatArray, Trajectory
+from formtrack.geometry import fleet_norm, row_norms
+
+#: Fraction of the horizon after which the steady state is measured.
+STEADY_STATE_FROM = 0.75
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Scalar summaries of a run (JSON keys of ``metrics.json``)."""
+
+    e_tilde: float
+    delta_tilde: float | None
+    final_error_norm: float
+    steady_state_amplitude: list[float]
+    max_error_norm: float
+    rms_error: list[float]
+    t_final: float
+    n_robots: int
+    integration: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for ``metrics.json`` (``extra`` merged at the top level)."""
+        d = asdict(self)
+        d.update(d.pop("extra"))
+        return d
+
+
+def _trapezoid(y: FloatArray, t: FloatArray) -> float:
+    return float(np.trapezoid(y, t))
+
+
+def compute_metrics(traj: Trajectory) -> Metrics:
+    """Metrics of ``traj`` (see the module docstring for the definitions)."""
+    t = traj.t
+    t_f = float(t[-1] - t[0])
+    e_norm = fleet_norm(traj.errors)
+    ints = traj.integrals
+    if "e_norm" in ints:
+        e_int, how = float(ints["e_norm"]), "engine"
+    else:
+        e_int, how = _trapezoid(e_norm, t), "trapezoid"
+    delta_tilde = None
+    if traj.deltas is not None:
+        d_int = ints.get("delta_norm")
+        if d_int is None:
+            d_int = _trapezoid(fleet_norm(traj.deltas), t)
+        delta_tilde = float(d_int) / t_f
+    per_robot = row_norms(traj.errors)  # (T, n)
+    late = t >= t[0] + STEADY_STATE_FROM * t_f
+    rms = np.sqrt(np.trapezoid(per_robot**2, t, axis=0) / t_f)
+    return Metrics(
+        e_tilde=e_int / t_f,
+        delta_tilde=delta_tilde,
+        final_error_norm=float(e_norm[-1]),
+        steady_state_amplitude=[float(a) for a in per_robot[late].max(axis=0)],
+        max_error_norm=float(e_norm.max()),
+        rms_error=[float(r) for r in rms],
+        t_final=float(t[-1]),
+        n_robots=traj.n_robots,
+        integration=how,
+    )

@@ -1,0 +1,10 @@
+name: paper-remark2
+description: "Remark 2: no feed-forward for the followers; the leader's motion disturbs the chain"
+robots:
+  model: point
+  initial: [[-1, 3], [2, 2], [2, 5]]
+formation:
+  offsets: [[0, -4], [-3, 2]]
+path: {type: circle, center: [3, 3], radius: 1, omega: 0.2, phase: 0}
+control: {law: none, velocities: exact, k: 1, km: 1, tau: null, filter_init: zero}
+simulation: {mode: continuous, t_final: 40, output_dt: 0.01}

@@ -1,0 +1,125 @@
+"""A run on disk: a scenario in, a folder with the trajectory, metrics, scenario and figures out.
+
+The folder is assembled in a hidden sibling and moved into place only when everything is
+written, so a failed or interrupted run leaves no half-written output, and an existing folder
+is never touched unless ``force`` is set.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from formtrack._types import Trajectory
+from formtrack.errors import FormtrackError
+from formtrack.metrics import Metrics, compute_metrics
+from formtrack.records import (
+    METRICS_FILE,
+    SCENARIO_FILE,
+    TRAJECTORY_FILE,
+    write_json,
+    write_trajectory_csv,
+)
+from formtrack.scenario import Scenario
+from formtrack.sim import simulate
+
+FIGURES_DIR = "figures"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What :func:`run_scenario` produced."""
+
+    folder: Path
+    scenario: Scenario
+    trajectory: Trajectory
+    metrics: Metrics
+    wall_time: float
+
+
+def default_folder(scenario: Scenario, root: Path = Path("runs")) -> Path:
+    """A new folder under ``root`` named after the scenario and the time."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = root / f"{scenario.name or 'run'}-{stamp}"
+    folder, k = base, 2
+    while folder.exists():
+        folder, k = Path(f"{base}-{k}"), k + 1
+    return folder
+
+
+def check_output_folder(folder: Path, force: bool) -> None:
+    """Refuse a folder that exists and holds anything, unless ``force``."""
+    if folder.exists() and not folder.is_dir():
+        raise FormtrackError(f"--out {folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()) and not force:
+        raise FormtrackError(
+            f"--out {folder}: folder exists and is not empty; pass --force to replace its run files"
+        )
+
+
+def run_scenario(
+    scenario: Scenario,
+    folder: Path | None = None,
+    *,
+    figures: bool = True,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Simulate ``scenario`` and write its run folder.
+
+    Parameters
+    ----------
+    scenario : a validated scenario
+    folder : where to write; default :func:`default_folder`
+    figures : also write ``figures/`` (workspace, errors, summary PNGs)
+    force : replace the run files of a non-empty existing folder
+    progress : callback with the simulated time, for a progress bar
+    """
+    folder = default_folder(scenario) if folder is None else folder
+    check_output_folder(folder, force)
+    start = time.perf_counter()
+    traj = simulate(scenario, progress)
+    wall = time.perf_counter() - start
+    metrics = compute_metrics(traj)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        write_trajectory_csv(traj, staging / TRAJECTORY_FILE)
+        info = {
+            **metrics.to_dict(),
+            "scenario": scenario.name,
+            "law": traj.metadata.get("law"),
+            "engine": traj.metadata.get("engine"),
+            "solver": traj.metadata.get("solver"),
+            "wall_time_s": wall,
+        }
+        write_json(info, staging / METRICS_FILE)
+        (staging / SCENARIO_FILE).write_text(scenario.to_yaml(), encoding="utf-8")
+        if figures:
+            from formtrack.plotting import save_run_figures
+
+            save_run_figures(traj, staging / FIGURES_DIR)
+        _move_into_place(staging, folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return RunResult(folder, scenario, traj, metrics, wall)
+
+
+def _move_into_place(staging: Path, folder: Path) -> None:
+    if not folder.exists() or (folder.is_dir() and not any(folder.iterdir())):
+        if folder.exists():
+            folder.rmdir()
+        staging.rename(folder)
+        return
+    for item in staging.iterdir():
+        target = folder / item.name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+        item.rename(target)

@@ -1,0 +1,197 @@
+"""The continuous-time engine: the closed loop integrated by ``scipy.integrate.solve_ivp``.
+
+The state is ``[z (n, 2), eta_j (for robots whose velocity is estimated), eta_m, I_e, I_d]``
+flattened. ``I_e`` and ``I_d`` integrate sqrt(sum ||e_i||^2) and the delta norm alongside
+the loop, so e_tilde and delta_tilde are true integrals, not sums over the output grid
+(a small tau's start-up transient lasts milliseconds).
+
+The right-hand side is vectorised (``y`` may be ``(N, k)``), which makes the implicit
+solvers' finite-difference Jacobians one call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+from scipy.integrate import solve_ivp
+
+from formtrack._types import FloatArray, Trajectory
+from formtrack.errors import FormtrackError
+from formtrack.estimators import dirty_derivative, initial_filter_state, velocity_estimate_errors
+from formtrack.formation import Formation
+from formtrack.geometry import fleet_norm
+from formtrack.laws import Law, control
+from formtrack.paths import Path
+
+#: solve_ivp methods a scenario may name; "auto" picks by stiffness.
+SOLVERS = ("auto", "RK45", "DOP853", "Radau", "BDF", "LSODA")
+
+# Beyond this many fastest time constants per run, an explicit method pays for stability
+# rather than accuracy, so "auto" switches to an implicit one.
+_STIFF_RATIO = 4000.0
+
+
+def fastest_rate(law: Law) -> float:
+    """Largest decay rate of the closed loop, 1/s: max(k, km, 1/tau)."""
+    rates = [law.k, law.km]
+    if law.approximate and law.tau is not None:
+        rates.append(1.0 / law.tau)
+    return float(max(rates))
+
+
+def choose_solver(law: Law, t_final: float) -> str:
+    """ "Radau" for a stiff run (fast filter over a long horizon), "DOP853" otherwise."""
+    return "Radau" if fastest_rate(law) * t_final > _STIFF_RATIO else "DOP853"
+
+
+class _Loop:
+    """Packing of the state vector and the right-hand side."""
+
+    def __init__(self, formation: Formation, path: Path, law: Law) -> None:
+        self.formation, self.path, self.law = formation, path, law
+        self.n = formation.n
+        self.est = law.estimated_robots(formation)
+        self.n_est = int(self.est.sum())
+        self.approx = law.approximate
+        self.size = 2 * self.n + (2 * self.n_est + 2 if self.approx else 0) + 2
+
+    def unpack(self, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """z (..., n, 2), eta (..., n_est, 2), eta_m (..., 2), integrals from y (N, ...)."""
+        yt = np.moveaxis(y, 0, -1)
+        n, ne = self.n, self.n_est
+        z = yt[..., : 2 * n].reshape(*yt.shape[:-1], n, 2)
+        if not self.approx:
+            lead = yt.shape[:-1]
+            return z, np.zeros((*lead, 0, 2)), np.zeros((*lead, 2)), yt[..., -2:]
+        eta = yt[..., 2 * n : 2 * n + 2 * ne].reshape(*yt.shape[:-1], ne, 2)
+        eta_m = yt[..., 2 * n + 2 * ne : 2 * n + 2 * ne + 2]
+        return z, eta, eta_m, yt[..., -2:]
+
+    def evaluate(
+        self, t: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None, dict[str, FloatArray]]:
+        """Commands u, errors e, deltas and filter estimates at times t for states y."""
+        z, eta, eta_m, _ = self.unpack(y)
+        m, dm, _ = self.path.jet(t)
+        extras: dict[str, FloatArray] = {}
+        deltas = None
+        if self.approx:
+            tau = float(self.law.tau)  # type: ignore[arg-type]
+            phi_m = dirty_derivative(m, eta_m, tau)
+            phi = np.full_like(z, np.nan)
+            phi[..., self.est, :] = dirty_derivative(z[..., self.est, :], eta, tau)
+            v_robots = np.nan_to_num(phi) if self.law.name == "gamma2" else None
+            u = control(self.law, self.formation, z, m, phi_m, v_robots)
+            deltas = velocity_estimate_errors(self.formation, phi, phi_m, dm, self.est)
+            extras = {"phi": phi, "phi_m": phi_m}
+        else:
+            u = control(self.law, self.formation, z, m, dm)
+        return u, self.formation.errors(z, m), deltas, extras
+
+    def rhs(self, t: float, y: FloatArray) -> FloatArray:
+        u, e, deltas, extras = self.evaluate(np.asarray(t), y)
+        parts = [u.reshape(*u.shape[:-2], -1)]
+        if self.approx:
+            phi = extras["phi"][..., self.est, :]
+            parts += [phi.reshape(*phi.shape[:-2], -1), extras["phi_m"]]
+        d_norm = fleet_norm(deltas) if deltas is not None else np.zeros(u.shape[:-2])
+        parts += [fleet_norm(e)[..., None], d_norm[..., None]]
+        return np.moveaxis(np.concatenate(parts, axis=-1), -1, 0)
+
+    def initial(self, z0: FloatArray) -> FloatArray:
+        parts = [z0.ravel()]
+        if self.approx:
+            m0 = self.path.jet(0.0)[0]
+            init = self.law.filter_init
+            parts += [
+                initial_filter_state(z0[self.est], init).ravel(),
+                initial_filter_state(m0, init),
+            ]
+        parts.append(np.zeros(2))
+        return np.concatenate(parts)
+
+
+def simulate_continuous(
+    formation: Formation,
+    path: Path,
+    law: Law,
+    z0: npt.ArrayLike,
+    t: npt.ArrayLike,
+    method: str = "auto",
+    rtol: float = 1e-9,
+    atol: float = 1e-11,
+    progress: Callable[[float], None] | None = None,
+) -> Trajectory:
+    """Integrate the point-robot closed loop and sample it on ``t``.
+
+    Parameters
+    ----------
+    formation, path, law
+        The system.
+    z0 : (n, 2) initial positions (m)
+    t : (T,) output times (s), starting at 0
+    method : a name of :data:`SOLVERS`
+    rtol, atol : solver tolerances
+    progress : called with the solver's time now and then (for a progress bar)
+
+    Returns
+    -------
+    Trajectory
+        ``integrals`` holds ``e_norm`` (and ``delta_norm`` with approximate velocities) over
+        ``[0, t[-1]]``.
+    """
+    tt = np.asarray(t, dtype=np.float64)
+    z0a = np.asarray(z0, dtype=np.float64)
+    loop = _Loop(formation, path, law)
+    solver = choose_solver(law, float(tt[-1])) if method == "auto" else method
+    if solver not in SOLVERS:
+        raise FormtrackError(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
+
+    seen = [0.0]
+
+    def fun(ti: float, y: FloatArray) -> FloatArray:
+        if progress is not None and ti > seen[0]:
+            seen[0] = ti
+            progress(ti)
+        return loop.rhs(ti, y)
+
+    sol = solve_ivp(
+        fun,
+        (float(tt[0]), float(tt[-1])),
+        loop.initial(z0a),
+        method=solver,
+        t_eval=tt,
+        rtol=rtol,
+        atol=atol,
+        vectorized=True,
+    )
+    if sol.status != 0:
+        raise FormtrackError(f"the {solver} solver failed: {sol.message}")
+    Y = sol.y  # (N, T)
+    u, e, deltas, extras = loop.evaluate(tt, Y)
+    z, _, _, ints = loop.unpack(Y)
+    integrals = {"e_norm": float(ints[-1, 0])}
+    if law.approximate:
+        integrals["delta_norm"] = float(ints[-1, 1])
+    m, dm, _ = path.jet(tt)
+    return Trajectory(
+        t=tt,
+        reference=m,
+        reference_velocity=dm,
+        states=z.copy(),
+        outputs=z.copy(),
+        commands=u,
+        errors=e,
+        deltas=deltas,
+        integrals=integrals,
+        extras=extras,
+        metadata={
+            "engine": "continuous",
+            "solver": solver,
+            "law": law.label,
+            "rhs_evaluations": int(sol.nfev),
+            "jacobians": int(sol.njev),
+        },
+    )
