@@ -26,6 +26,7 @@ LAYERS = {
     "sim": 4.0,
     "metrics": 4.0,
     "records": 4.0,
+    "analysis": 4.0,
     "plotting": 5.0,
     "runs": 5.3,
     "reproduce": 5.6,

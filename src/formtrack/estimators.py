@@ -31,6 +31,37 @@ def dirty_derivative(signal: npt.ArrayLike, eta: npt.ArrayLike, tau: float) -> F
     return (np.asarray(signal, dtype=np.float64) - np.asarray(eta, dtype=np.float64)) / tau
 
 
+def filter_step(
+    eta: npt.ArrayLike, signal: npt.ArrayLike, dt: float, tau: float
+) -> tuple[FloatArray, FloatArray]:
+    """One sample of the discrete filter the sampled-data engines use.
+
+    Backward-Euler (implicit) discretisation of ``d eta/dt = (x - eta) / tau`` at period dt::
+
+        phi_k     = (x_k - eta_k) / (tau + dt)
+        eta_(k+1) = eta_k + dt phi_k  =  (tau eta_k + dt x_k) / (tau + dt)
+
+    It converges to the continuous filter as dt -> 0 (first order), is stable for every
+    tau, dt > 0, and for tau << dt it becomes the backward difference (x_k - x_(k-1)) / dt
+    instead of blowing up (an exact zero-order-hold discretisation would return
+    (x_k - x_(k-1)) / tau there). See ``docs/sampled.md``.
+
+    Parameters
+    ----------
+    eta : (..., d) filter state before this sample (m)
+    signal : (..., d) the sample x_k (m)
+    dt : sampling period (s), > 0
+    tau : filter time constant (s), > 0
+
+    Returns
+    -------
+    eta_next, phi : the state for the next sample and the estimate phi_k (m/s)
+    """
+    e = np.asarray(eta, dtype=np.float64)
+    phi = (np.asarray(signal, dtype=np.float64) - e) / (tau + dt)
+    return e + dt * phi, phi
+
+
 def initial_filter_state(signal0: npt.ArrayLike, init: FilterInit) -> FloatArray:
     """eta(0): zero (the filter starts empty and kicks) or the measured signal (no kick)."""
     s = np.asarray(signal0, dtype=np.float64)
