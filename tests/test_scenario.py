@@ -141,7 +141,15 @@ BAD: list[tuple[str, Any, str]] = [
         "robots.initial[1] has 3 numbers; point robots need 2 (x, y), got [3, 4, 5]",
     ),
     ("robots.initial", [], "robots.initial must have at least 1 entry, got []"),
-    ("robots.model", "tank", "robots.model must be one of 'point', got 'tank'"),
+    ("robots.model", "tank", "robots.model must be one of point, unicycle, got 'tank'"),
+    ("robots.model", "unicycl", "robots.model must be one of point, unicycle, got 'unicycl'; did you mean 'unicycle'?"),
+    ("robots.offset_distance", 0.15, "unknown key 'offset_distance' in robots; expected one of model, initial"),
+    ("sensing", {"quantization": 0.003}, "sensing.quantization applies to simulation.mode 'sampled', got 0.003 with mode 'continuous'"),
+    ("safety", {"avoidance_radius": 0.3}, "safety.avoidance_radius applies to simulation.mode 'sampled'"),
+    ("sensing", {"latency_steps": 1.5}, "sensing.latency_steps must be a whole number, got 1.5"),
+    ("sensing", {"drop_rate": 1.0}, "sensing.drop_rate must be < 1, got 1"),
+    ("sensing", {"noise_std": -0.1}, "sensing.noise_std must be >= 0, got -0.1"),
+    ("sensing", {"quantisation": 0.1}, "unknown key 'quantisation' in sensing; did you mean 'quantization'?"),
     ("robots", _DELETE, "robots is required"),
     ("robots", [1, 2], "robots must be a mapping of keys, got [1, 2]"),
     ("simulation.t_final", 0, "simulation.t_final must be > 0, got 0"),
@@ -154,6 +162,7 @@ BAD: list[tuple[str, Any, str]] = [
     ("simulation.output_dt", 50, "simulation.output_dt must be <= simulation.t_final (40), got 50"),
     ("simulation.output_dt", 1e-6, "simulation.output_dt gives 40000001 output rows; at most"),
     ("simulation.method", "euler", "simulation.method must be one of 'auto', 'exact'"),
+    ("simulation.mode", "sampld", "simulation.mode must be one of 'continuous' or 'sampled', got 'sampld'; did you mean 'sampled'?"),
     (
         "path.type",
         "circl",
@@ -287,3 +296,57 @@ def test_scenario_objects_are_frozen() -> None:
     with pytest.raises(ValueError, match="frozen"):
         s.control.k = 2.0  # type: ignore[misc]
     assert copy.deepcopy(s) == s
+
+
+UNICYCLE = """
+robots:
+  model: unicycle
+  initial: [[2.23, 0.68, 1.56], [1.69, 0.68, 1.50], [1.14, 0.66, 1.65]]  # x, y, theta (rad)
+  offset_distance: 0.15      # l
+  wheel_radius: 0.03
+  axle_length: 0.25
+  max_wheel_speed: null      # rad/s
+formation: {offsets: [[0.6, 0], [0.6, 0]]}
+path: {type: circle, center: [0.5, 0.5], radius: 0.4, omega: 0.15707963267948966}
+control: {law: gamma1, velocities: exact, k: 1, km: 1}
+simulation: {mode: sampled, t_final: 40, dt: 0.008}
+sensing: {quantization: 0.003, noise_std: 0.0, heading_noise_std: 0.0, latency_steps: 0, drop_rate: 0.0, seed: 1}
+"""
+
+
+def test_issue3_example_loads_as_written() -> None:
+    s = parse_scenario(yaml.safe_load(UNICYCLE))
+    assert s.robots.model == "unicycle"
+    assert s.simulation.output_dt == 0.008  # resolved: every sample
+    assert len(s.time_grid()) == 5001
+    alpha = s.initial_positions()
+    np.testing.assert_allclose(alpha[0], [2.23 + 0.15 * np.cos(1.56), 0.68 + 0.15 * np.sin(1.56)])
+
+
+def _unicycle(**changes: Any) -> dict[str, Any]:
+    d = yaml.safe_load(UNICYCLE)
+    for path, value in changes.items():
+        section, key = path.split("__")
+        d[section][key] = value
+    return d
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"robots__offset_distance": 0}, "robots.offset_distance must be non-zero"),
+        ({"robots__wheel_radius": -0.03}, "robots.wheel_radius must be > 0, got -0.03"),
+        ({"robots__max_wheel_speed": 0}, "robots.max_wheel_speed must be > 0, got 0"),
+        ({"robots__quantize_commands": "yes"}, "robots.quantize_commands must be true or false, got 'yes'"),
+        ({"robots__initial": [[1, 2], [3, 4], [5, 6]]}, "robots.initial[0] has 2 numbers; unicycle robots need 3 (x, y, theta), got [1, 2]"),
+        ({"robots__wheel_radious": 1}, "unknown key 'wheel_radious' in robots; did you mean 'wheel_radius'?"),
+        ({"simulation__dt": 0.007}, "simulation.dt must divide simulation.t_final (40) into whole periods, got 0.007"),
+        ({"simulation__output_dt": 0.01}, "simulation.output_dt must be a multiple of simulation.dt (0.008) in sampled mode, got 0.01"),
+        ({"simulation__method": "Radau"}, "simulation.method applies to mode 'continuous'"),
+        ({"simulation__dt": 0}, "simulation.dt must be > 0, got 0"),
+    ],
+)
+def test_unicycle_and_sampled_rules(changes: dict[str, Any], message: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(_unicycle(**changes))
+    assert str(info.value).startswith(message)

@@ -7,7 +7,10 @@ The definitions follow Section 4 of the paper:
   ``(1/t_f) int sqrt(sum_(i=2..n+1) ||delta_i||^2) dt`` for gamma2 (approximate velocities
   only; the record's ``deltas`` already holds just the deltas the law estimates);
 * ``final_error_norm = sqrt(sum_i ||e_i(t_f)||^2)``;
-* ``steady_state_amplitude[i] = max ||e_i(t)||`` over ``t >= 0.75 t_f``.
+* ``steady_state_amplitude[i] = max ||e_i(t)||`` over ``t >= 0.75 t_f``;
+* ``min_inter_robot_distance``: the smallest distance between two robots' (x, y) (every sample
+  of the sampled engine; the output grid otherwise); ``saturated_steps``: samples in which a
+  wheel-speed limit scaled some robot's command.
 
 Integrals come from the engine's own accurate integration when it recorded one
 (``Trajectory.integrals``), else from the trapezoidal rule over the samples.
@@ -72,6 +75,17 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     per_robot = row_norms(traj.errors)  # (T, n)
     late = t >= t[0] + STEADY_STATE_FROM * t_f
     rms = np.sqrt(np.trapezoid(per_robot**2, t, axis=0) / t_f)
+    meta = traj.metadata
+    extra = {
+        "min_inter_robot_distance": float(
+            meta.get("min_inter_robot_distance", _grid_min_distance(traj.states[..., :2]))
+        ),
+        "saturated_steps": int(meta.get("saturated_steps", 0)),
+    }
+    if "dropped_frames" in meta:
+        extra["dropped_frames"] = int(meta["dropped_frames"])
+    if how == "engine":
+        how = str(meta.get("integration", "engine"))
     return Metrics(
         e_tilde=e_int / t_f,
         delta_tilde=delta_tilde,
@@ -82,4 +96,20 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         t_final=float(t[-1]),
         n_robots=traj.n_robots,
         integration=how,
+        extra=extra,
     )
+
+
+def _grid_min_distance(positions: FloatArray) -> float:
+    """Smallest inter-robot distance over the samples of ``positions (T, n, 2)``."""
+    T, n, _ = positions.shape
+    if n < 2:
+        return float("inf")
+    best = np.inf
+    chunk = max(1, 2_000_000 // (n * n))  # bound the (chunk, n, n) distance block
+    for a in range(0, T, chunk):
+        p = positions[a : a + chunk]
+        d = np.sqrt(np.sum((p[:, :, None, :] - p[:, None, :, :]) ** 2, axis=-1))
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        best = min(best, float(d.min()))
+    return best

@@ -1,9 +1,11 @@
 """Reading and writing run records: ``trajectory.csv``, ``metrics.json``, ``scenario.yaml``.
 
 ``trajectory.csv`` (a contract other tools read): columns ``t, mx, my``, then for each robot
-i = 1..n ``x{i}, y{i}, ex{i}, ey{i}`` (e_i of eq. (8)), then the commands ``ux{i}, uy{i}``
-of every robot. One row per output time, numbers with 17 significant digits so a reader
-gets the doubles back exactly.
+i = 1..n ``x{i}, y{i}, ex{i}, ey{i}`` (e_i of eq. (8); for unicycles x, y is the axle
+midpoint and e_i the error of the controlled point alpha_i), then, for point robots, the
+commands ``ux{i}, uy{i}`` of every robot, or for unicycles ``theta{i}, p{i}, q{i}, v{i},
+w{i}, wr{i}, wl{i}`` (heading, alpha_i, linear and angular speed, wheel speeds). One row per
+output time, numbers with 17 significant digits so a reader gets the doubles back exactly.
 """
 
 from __future__ import annotations
@@ -24,13 +26,20 @@ METRICS_FILE = "metrics.json"
 SCENARIO_FILE = "scenario.yaml"
 
 
-def trajectory_columns(n: int) -> list[str]:
-    """Column names of ``trajectory.csv`` for ``n`` point robots."""
+UNICYCLE_FIELDS = ("theta", "p", "q", "v", "w", "wr", "wl")
+
+
+def trajectory_columns(n: int, unicycle: bool = False) -> list[str]:
+    """Column names of ``trajectory.csv`` for ``n`` point robots or unicycles."""
     cols = ["t", "mx", "my"]
     for i in range(1, n + 1):
         cols += [f"x{i}", f"y{i}", f"ex{i}", f"ey{i}"]
-    for i in range(1, n + 1):
-        cols += [f"ux{i}", f"uy{i}"]
+    if unicycle:
+        for i in range(1, n + 1):
+            cols += [f"{name}{i}" for name in UNICYCLE_FIELDS]
+    else:
+        for i in range(1, n + 1):
+            cols += [f"ux{i}", f"uy{i}"]
     return cols
 
 
@@ -38,17 +47,18 @@ def trajectory_table(traj: Trajectory) -> tuple[list[str], FloatArray]:
     """The columns and the ``(T, columns)`` table of ``trajectory.csv``."""
     n = traj.n_robots
     T = traj.t.shape[0]
+    unicycle = traj.states.shape[-1] == 3
     per_robot = np.concatenate([traj.states[..., :2], traj.errors], axis=-1)  # (T, n, 4)
-    table = np.concatenate(
-        [
-            traj.t[:, None],
-            traj.reference,
-            per_robot.reshape(T, 4 * n),
-            traj.commands[..., :2].reshape(T, 2 * n),
-        ],
-        axis=1,
-    )
-    return trajectory_columns(n), table
+    parts = [traj.t[:, None], traj.reference, per_robot.reshape(T, 4 * n)]
+    if unicycle:
+        wheels = traj.extras.get("wheels", np.full((T, n, 2), np.nan))
+        extra = np.concatenate(
+            [traj.states[..., 2:3], traj.outputs, traj.commands[..., :2], wheels], axis=-1
+        )  # (T, n, 7) in the order of UNICYCLE_FIELDS
+        parts.append(extra.reshape(T, 7 * n))
+    else:
+        parts.append(traj.commands[..., :2].reshape(T, 2 * n))
+    return trajectory_columns(n, unicycle), np.concatenate(parts, axis=1)
 
 
 def write_trajectory_csv(traj: Trajectory, path: Path) -> None:
@@ -58,7 +68,7 @@ def write_trajectory_csv(traj: Trajectory, path: Path) -> None:
 
 
 def read_trajectory_csv(path: Path) -> Trajectory:
-    """Read a ``trajectory.csv`` back into a :class:`Trajectory` (point-robot columns).
+    """Read a ``trajectory.csv`` back into a :class:`Trajectory` (point robots or unicycles).
 
     ``reference_velocity`` is not stored in the file and is rebuilt by finite differences;
     ``deltas`` are not stored and come back as None.
@@ -79,13 +89,30 @@ def read_trajectory_csv(path: Path) -> Trajectory:
             [data[:, col[c]] if c in col else np.full(len(data), np.nan) for c in names], -1
         )
 
+    def robots(fields: list[str]) -> FloatArray:
+        return np.stack([block([f"{f}{i}" for f in fields]) for i in range(1, n + 1)], axis=1)
+
     t = data[:, 0]
     m = data[:, 1:3]
-    xy = np.stack([block([f"x{i}", f"y{i}"]) for i in range(1, n + 1)], axis=1)
-    e = np.stack([block([f"ex{i}", f"ey{i}"]) for i in range(1, n + 1)], axis=1)
-    u = np.stack([block([f"ux{i}", f"uy{i}"]) for i in range(1, n + 1)], axis=1)
+    e = robots(["ex", "ey"])
     dm = np.gradient(m, t, axis=0) if len(t) > 1 else np.zeros_like(m)
-    return Trajectory(t, m, dm, xy, xy.copy(), u, e, metadata={"source": str(path)})
+    meta = {"source": str(path)}
+    if "theta1" in col:
+        states = robots(["x", "y", "theta"])
+        extras = {"wheels": robots(["wr", "wl"])}
+        return Trajectory(
+            t,
+            m,
+            dm,
+            states,
+            robots(["p", "q"]),
+            robots(["v", "w"]),
+            e,
+            extras=extras,
+            metadata=meta,
+        )
+    xy = robots(["x", "y"])
+    return Trajectory(t, m, dm, xy, xy.copy(), robots(["ux", "uy"]), e, metadata=meta)
 
 
 def _clean(obj: Any) -> Any:

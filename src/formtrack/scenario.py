@@ -23,11 +23,15 @@ from formtrack._types import FloatArray
 from formtrack.errors import ScenarioError
 from formtrack.formation import Formation
 from formtrack.laws import Law
+from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Circle, Formula, Lemniscate, Line, Path, Waypoints
 from formtrack.paths.expression import ExpressionError
+from formtrack.sensing import Sensing
 
 Num = Annotated[float, Field(strict=True)]
 Positive = Annotated[float, Field(strict=True, gt=0)]
+NonNegative = Annotated[float, Field(strict=True, ge=0)]
+Count = Annotated[int, Field(strict=True, ge=0)]
 Vec2 = Annotated[list[Num], Field(min_length=2, max_length=2)]
 
 #: Most output rows a run may ask for (t_final / output_dt + 1).
@@ -38,11 +42,27 @@ class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-class RobotsSpec(_Spec):
-    """``robots``: the model and the initial states, one row per robot, the leader last."""
+class PointRobotsSpec(_Spec):
+    """``robots`` for point robots: initial positions, one row per robot, the leader last."""
 
     model: Literal["point"] = "point"
     initial: list[list[Num]] = Field(min_length=1)
+
+
+class UnicycleRobotsSpec(_Spec):
+    """``robots`` for unicycles: initial ``[x, y, theta]`` rows and the platform's geometry."""
+
+    model: Literal["unicycle"]
+    initial: list[list[Num]] = Field(min_length=1)
+    offset_distance: Num = 0.15
+    wheel_radius: Positive = 0.03
+    axle_length: Positive = 0.25
+    max_wheel_speed: Positive | None = None
+    quantize_commands: Annotated[bool, Field(strict=True)] = False
+
+
+RobotsSpec = Annotated[PointRobotsSpec | UnicycleRobotsSpec, Field(discriminator="model")]
+ROBOT_MODELS = ("point", "unicycle")
 
 
 class FormationSpec(_Spec):
@@ -115,12 +135,32 @@ class ControlSpec(_Spec):
 class SimulationSpec(_Spec):
     """``simulation``: engine, horizon and output grid."""
 
-    mode: Literal["continuous"] = "continuous"
+    mode: Literal["continuous", "sampled"] = "continuous"
     t_final: Positive = 40.0
-    output_dt: Positive = 0.01
+    dt: Positive = 0.008
+    output_dt: Positive | None = None
     method: Literal["auto", "exact", "RK45", "DOP853", "Radau", "BDF", "LSODA"] = "auto"
     rtol: Positive = 1e-9
     atol: Positive = 1e-11
+
+
+class SensingSpec(_Spec):
+    """``sensing``: the measurement model of the sampled engine (every default is ideal)."""
+
+    quantization: NonNegative = 0.0
+    noise_std: NonNegative = 0.0
+    heading_noise_std: NonNegative = 0.0
+    latency_steps: Count = 0
+    drop_rate: Annotated[float, Field(strict=True, ge=0, lt=1)] = 0.0
+    seed: Count = 1
+    comm_delay_steps: Count = 0
+
+
+class SafetySpec(_Spec):
+    """``safety``: the reactive inter-robot avoidance term (off when the radius is 0)."""
+
+    avoidance_radius: NonNegative = 0.0
+    avoidance_gain: Positive = 0.05
 
 
 class Scenario(_Spec):
@@ -133,6 +173,8 @@ class Scenario(_Spec):
     path: PathSpec
     control: ControlSpec = ControlSpec()
     simulation: SimulationSpec = SimulationSpec()
+    sensing: SensingSpec = SensingSpec()
+    safety: SafetySpec = SafetySpec()
 
     @property
     def n_robots(self) -> int:
@@ -161,14 +203,43 @@ class Scenario(_Spec):
         c = self.control
         return Law(c.law, c.velocities, c.k, c.km, c.tau, c.filter_init)
 
-    def initial_positions(self) -> FloatArray:
-        """``(n, 2)`` initial positions (m)."""
+    def initial_states(self) -> FloatArray:
+        """``(n, d)`` initial states: positions (m), or ``[x, y, theta]`` for unicycles."""
         return np.asarray(self.robots.initial, dtype=np.float64)
+
+    def initial_positions(self) -> FloatArray:
+        """``(n, 2)`` initial controlled points (unicycles: alpha_i of eq. (29))."""
+        return self.build_model().outputs(self.initial_states())
+
+    def build_model(self) -> RobotModel:
+        """The robots' kinematics and actuators."""
+        r = self.robots
+        if isinstance(r, UnicycleRobotsSpec):
+            return UnicycleModel(
+                r.offset_distance,
+                r.wheel_radius,
+                r.axle_length,
+                r.max_wheel_speed,
+                r.quantize_commands,
+            )
+        return PointModel()
+
+    def build_sensing(self) -> Sensing:
+        """The sampled engine's measurement model."""
+        return Sensing(**self.sensing.model_dump())
+
+    @property
+    def output_dt(self) -> float:
+        """The output period (s), resolved: 0.01 s (continuous) or dt (sampled) by default."""
+        s = self.simulation
+        if s.output_dt is not None:
+            return s.output_dt
+        return s.dt if s.mode == "sampled" else 0.01
 
     def time_grid(self) -> FloatArray:
         """Output times 0, output_dt, ..., t_final."""
         s = self.simulation
-        return np.linspace(0.0, s.t_final, round(s.t_final / s.output_dt) + 1)
+        return np.linspace(0.0, s.t_final, round(s.t_final / self.output_dt) + 1)
 
     def to_dict(self) -> dict[str, Any]:
         """The fully resolved scenario (every default filled in) as plain data."""
@@ -181,7 +252,10 @@ class Scenario(_Spec):
 
 _SECTIONS: dict[str, type[_Spec]] = {
     "": Scenario,
-    "robots": RobotsSpec,
+    "robots.point": PointRobotsSpec,
+    "robots.unicycle": UnicycleRobotsSpec,
+    "sensing": SensingSpec,
+    "safety": SafetySpec,
     "formation": FormationSpec,
     "control": ControlSpec,
     "simulation": SimulationSpec,
@@ -208,8 +282,12 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
             f"{prefix}a scenario must be a mapping with keys robots, formation, path, control, "
             f"simulation; got {_kind(data)}"
         )
+    data = dict(data)
+    robots = data.get("robots")
+    if isinstance(robots, Mapping) and "model" not in robots:
+        data["robots"] = {"model": "point", **robots}
     try:
-        scenario = Scenario.model_validate(dict(data))
+        scenario = Scenario.model_validate(data)
     except ValidationError as exc:
         errs = exc.errors()
         more = (
@@ -222,6 +300,9 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
         _check(scenario)
     except ScenarioError as exc:
         raise ScenarioError(prefix + str(exc)) from None
+    if scenario.simulation.output_dt is None:
+        sim = scenario.simulation.model_copy(update={"output_dt": scenario.output_dt})
+        scenario = scenario.model_copy(update={"simulation": sim})
     return scenario
 
 
@@ -294,13 +375,19 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
 def _check(s: Scenario) -> None:
     """Rules that span fields (pydantic checked each field alone)."""
     n = s.n_robots
-    width = 2
+    unicycle = isinstance(s.robots, UnicycleRobotsSpec)
+    width, names = (3, "x, y, theta") if unicycle else (2, "x, y")
     for i, row in enumerate(s.robots.initial):
         if len(row) != width:
             raise ScenarioError(
                 f"robots.initial[{i}] has {len(row)} numbers; {s.robots.model} robots need "
-                f"{width} (x, y), got {_show(row)}"
+                f"{width} ({names}), got {_show(row)}"
             )
+    if isinstance(s.robots, UnicycleRobotsSpec) and s.robots.offset_distance == 0:
+        raise ScenarioError(
+            "robots.offset_distance must be non-zero (the decoupling matrix of eq. (30) has "
+            "determinant l), got 0"
+        )
     if len(s.formation.offsets) != n - 1:
         raise ScenarioError(
             f"formation.offsets has {_rows(len(s.formation.offsets))} but robots.initial has {n}; "
@@ -319,27 +406,67 @@ def _check(s: Scenario) -> None:
             except ExpressionError as exc:
                 raise ScenarioError(f"path.{axis}: {exc}") from None
     sim = s.simulation
-    if sim.output_dt > sim.t_final:
+    _check_mode(s)
+    output_dt = s.output_dt
+    if output_dt > sim.t_final:
         raise ScenarioError(
             f"simulation.output_dt must be <= simulation.t_final ({sim.t_final:g}), "
-            f"got {sim.output_dt:g}"
+            f"got {output_dt:g}"
         )
-    steps = sim.t_final / sim.output_dt
+    steps = sim.t_final / output_dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ScenarioError(
             f"simulation.output_dt must divide simulation.t_final ({sim.t_final:g}) into whole "
-            f"steps, got {sim.output_dt:g} ({steps:.6g} steps)"
+            f"steps, got {output_dt:g} ({steps:.6g} steps)"
         )
     if steps + 1 > MAX_OUTPUT_ROWS:
         raise ScenarioError(
             f"simulation.output_dt gives {int(steps) + 1} output rows; at most {MAX_OUTPUT_ROWS} "
-            f"(raise output_dt), got {sim.output_dt:g}"
+            f"(raise output_dt), got {output_dt:g}"
         )
     if sim.method == "exact" and not isinstance(p, CircleSpec | LineSpec | LemniscateSpec):
         raise ScenarioError(
             "simulation.method 'exact' needs a circle, line or lemniscate path, "
             f"got path.type '{p.type}'"
         )
+
+
+def _whole(a: float, b: float) -> bool:
+    q = a / b
+    return abs(q - round(q)) <= 1e-9 * max(1.0, q)
+
+
+def _check_mode(s: Scenario) -> None:
+    sim = s.simulation
+    if sim.mode == "sampled":
+        if sim.dt > sim.t_final:
+            raise ScenarioError(
+                f"simulation.dt must be <= simulation.t_final ({sim.t_final:g}), got {sim.dt:g}"
+            )
+        if not _whole(sim.t_final, sim.dt):
+            raise ScenarioError(
+                f"simulation.dt must divide simulation.t_final ({sim.t_final:g}) into whole "
+                f"periods, got {sim.dt:g}"
+            )
+        if sim.output_dt is not None and not _whole(sim.output_dt, sim.dt):
+            raise ScenarioError(
+                f"simulation.output_dt must be a multiple of simulation.dt ({sim.dt:g}) in "
+                f"sampled mode, got {sim.output_dt:g}"
+            )
+        if sim.method != "auto":
+            raise ScenarioError(
+                "simulation.method applies to mode 'continuous' (the sampled engine is exact "
+                f"between samples), got {sim.method!r}"
+            )
+        return
+    for section, spec in (("sensing", s.sensing), ("safety", s.safety)):
+        default = type(spec)()
+        for key in type(spec).model_fields:
+            if key != "seed" and getattr(spec, key) != getattr(default, key):
+                raise ScenarioError(
+                    f"{section}.{key} applies to simulation.mode 'sampled', got "
+                    f"{_show(getattr(spec, key))} with mode 'continuous'"
+                )
 
 
 def _check_waypoints(p: WaypointsSpec) -> None:
@@ -377,6 +504,9 @@ def _describe(err: Mapping[str, Any]) -> str:
     if len(loc) >= 2 and loc[0] == "path" and loc[1] in PATH_TYPES:
         section = f"path.{loc[1]}"
         del loc[1]
+    elif len(loc) >= 2 and loc[0] == "robots" and loc[1] in ROBOT_MODELS:
+        section = f"robots.{loc[1]}"
+        del loc[1]
     where = _dotted(loc)
     if kind == "extra_forbidden":
         parent = _dotted(loc[:-1])
@@ -397,14 +527,15 @@ def _describe(err: Mapping[str, Any]) -> str:
         return f"{where}.type is required (one of {', '.join(PATH_TYPES)})"
     if kind == "union_tag_invalid":
         tag = str(ctx.get("tag"))
-        close = difflib.get_close_matches(tag, PATH_TYPES, n=1)
+        key, options = ("model", ROBOT_MODELS) if where == "robots" else ("type", PATH_TYPES)
+        close = difflib.get_close_matches(tag, options, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        return f"{where}.type must be one of {', '.join(PATH_TYPES)}, got {_show(tag)}{hint}"
+        return f"{where}.{key} must be one of {', '.join(options)}, got {_show(tag)}{hint}"
     if kind == "literal_error":
         expected = str(ctx.get("expected", ""))
-        options = [o.strip(" '") for o in expected.replace(" or ", ",").split(",")]
+        choices = [o.strip(" '") for o in expected.replace(" or ", ",").split(",")]
         close = (
-            difflib.get_close_matches(str(value), options, n=1) if isinstance(value, str) else []
+            difflib.get_close_matches(str(value), choices, n=1) if isinstance(value, str) else []
         )
         hint = f"; did you mean '{close[0]}'?" if close else ""
         return f"{where} must be one of {expected}, got {_show(value)}{hint}"
@@ -436,6 +567,7 @@ _TYPES = {
     "model_type": "must be a mapping of keys",
     "dict_type": "must be a mapping of keys",
     "model_attributes_type": "must be a mapping of keys",
+    "bool_type": "must be true or false",
 }
 
 

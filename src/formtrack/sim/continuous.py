@@ -1,8 +1,9 @@
 """The continuous-time engine: the closed loop integrated by ``scipy.integrate.solve_ivp``.
 
-The state is ``[z (n, 2), eta_j (for robots whose velocity is estimated), eta_m, I_e, I_d]``
-flattened. ``I_e`` and ``I_d`` integrate sqrt(sum ||e_i||^2) and the delta norm alongside
-the loop, so e_tilde and delta_tilde are true integrals, not sums over the output grid
+The state is ``[s (n, d), eta_j (for robots whose velocity is estimated), eta_m, I_e, I_d]``
+flattened, with ``s`` the robot states of the model (positions, or unicycle poses) and the
+law acting on the model's controlled points z = outputs(s). ``I_e`` and ``I_d`` integrate
+sqrt(sum ||e_i||^2) and the delta norm alongside the loop, so e_tilde and delta_tilde are true integrals, not sums over the output grid
 (a small tau's start-up transient lasts milliseconds).
 
 The right-hand side is vectorised (``y`` may be ``(N, k)``), which makes the implicit
@@ -23,6 +24,7 @@ from formtrack.estimators import dirty_derivative, initial_filter_state, velocit
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
 from formtrack.laws import Law, control
+from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
 
 #: solve_ivp methods a scenario may name; "auto" picks by stiffness.
@@ -49,31 +51,33 @@ def choose_solver(law: Law, t_final: float) -> str:
 class _Loop:
     """Packing of the state vector and the right-hand side."""
 
-    def __init__(self, formation: Formation, path: Path, law: Law) -> None:
-        self.formation, self.path, self.law = formation, path, law
+    def __init__(self, formation: Formation, path: Path, law: Law, model: RobotModel) -> None:
+        self.formation, self.path, self.law, self.model = formation, path, law, model
         self.n = formation.n
+        self.d = model.state_dim
         self.est = law.estimated_robots(formation)
         self.n_est = int(self.est.sum())
         self.approx = law.approximate
-        self.size = 2 * self.n + (2 * self.n_est + 2 if self.approx else 0) + 2
+        self.size = self.d * self.n + (2 * self.n_est + 2 if self.approx else 0) + 2
 
     def unpack(self, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """z (..., n, 2), eta (..., n_est, 2), eta_m (..., 2), integrals from y (N, ...)."""
+        """States (..., n, d), eta (..., n_est, 2), eta_m (..., 2), integrals from y (N, ...)."""
         yt = np.moveaxis(y, 0, -1)
-        n, ne = self.n, self.n_est
-        z = yt[..., : 2 * n].reshape(*yt.shape[:-1], n, 2)
+        n, ne, k = self.n, self.n_est, self.d * self.n
+        lead = yt.shape[:-1]
+        states = yt[..., :k].reshape(*lead, n, self.d)
         if not self.approx:
-            lead = yt.shape[:-1]
-            return z, np.zeros((*lead, 0, 2)), np.zeros((*lead, 2)), yt[..., -2:]
-        eta = yt[..., 2 * n : 2 * n + 2 * ne].reshape(*yt.shape[:-1], ne, 2)
-        eta_m = yt[..., 2 * n + 2 * ne : 2 * n + 2 * ne + 2]
-        return z, eta, eta_m, yt[..., -2:]
+            return states, np.zeros((*lead, 0, 2)), np.zeros((*lead, 2)), yt[..., -2:]
+        eta = yt[..., k : k + 2 * ne].reshape(*lead, ne, 2)
+        eta_m = yt[..., k + 2 * ne : k + 2 * ne + 2]
+        return states, eta, eta_m, yt[..., -2:]
 
     def evaluate(
         self, t: FloatArray, y: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray | None, dict[str, FloatArray]]:
-        """Commands u, errors e, deltas and filter estimates at times t for states y."""
-        z, eta, eta_m, _ = self.unpack(y)
+        """Law output u_bar, errors e, deltas and filter estimates at times t for states y."""
+        states, eta, eta_m, _ = self.unpack(y)
+        z = self.model.outputs(states)
         m, dm, _ = self.path.jet(t)
         extras: dict[str, FloatArray] = {}
         deltas = None
@@ -92,7 +96,9 @@ class _Loop:
 
     def rhs(self, t: float, y: FloatArray) -> FloatArray:
         u, e, deltas, extras = self.evaluate(np.asarray(t), y)
-        parts = [u.reshape(*u.shape[:-2], -1)]
+        states = self.unpack(y)[0]
+        rates = self.model.rates(states, self.model.command(states, u)[0])
+        parts = [rates.reshape(*rates.shape[:-2], -1)]
         if self.approx:
             phi = extras["phi"][..., self.est, :]
             parts += [phi.reshape(*phi.shape[:-2], -1), extras["phi_m"]]
@@ -100,8 +106,9 @@ class _Loop:
         parts += [fleet_norm(e)[..., None], d_norm[..., None]]
         return np.moveaxis(np.concatenate(parts, axis=-1), -1, 0)
 
-    def initial(self, z0: FloatArray) -> FloatArray:
-        parts = [z0.ravel()]
+    def initial(self, s0: FloatArray) -> FloatArray:
+        parts = [s0.ravel()]
+        z0 = self.model.outputs(s0)
         if self.approx:
             m0 = self.path.jet(0.0)[0]
             init = self.law.filter_init
@@ -117,21 +124,23 @@ def simulate_continuous(
     formation: Formation,
     path: Path,
     law: Law,
-    z0: npt.ArrayLike,
+    initial: npt.ArrayLike,
     t: npt.ArrayLike,
+    model: RobotModel | None = None,
     method: str = "auto",
     rtol: float = 1e-9,
     atol: float = 1e-11,
     progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
-    """Integrate the point-robot closed loop and sample it on ``t``.
+    """Integrate the closed loop and sample it on ``t``.
 
     Parameters
     ----------
     formation, path, law
         The system.
-    z0 : (n, 2) initial positions (m)
+    initial : (n, d) initial robot states: positions (m), or ``[x, y, theta]`` for unicycles
     t : (T,) output times (s), starting at 0
+    model : the robots' kinematics; default :class:`~formtrack.models.PointModel`
     method : a name of :data:`SOLVERS`
     rtol, atol : solver tolerances
     progress : called with the solver's time now and then (for a progress bar)
@@ -143,8 +152,9 @@ def simulate_continuous(
         ``[0, t[-1]]``.
     """
     tt = np.asarray(t, dtype=np.float64)
-    z0a = np.asarray(z0, dtype=np.float64)
-    loop = _Loop(formation, path, law)
+    s0 = np.asarray(initial, dtype=np.float64)
+    robot = PointModel() if model is None else model
+    loop = _Loop(formation, path, law, robot)
     solver = choose_solver(law, float(tt[-1])) if method == "auto" else method
     if solver not in SOLVERS:
         raise FormtrackError(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
@@ -160,7 +170,7 @@ def simulate_continuous(
     sol = solve_ivp(
         fun,
         (float(tt[0]), float(tt[-1])),
-        loop.initial(z0a),
+        loop.initial(s0),
         method=solver,
         t_eval=tt,
         rtol=rtol,
@@ -171,7 +181,10 @@ def simulate_continuous(
         raise FormtrackError(f"the {solver} solver failed: {sol.message}")
     Y = sol.y  # (N, T)
     u, e, deltas, extras = loop.evaluate(tt, Y)
-    z, _, _, ints = loop.unpack(Y)
+    states, _, _, ints = loop.unpack(Y)
+    commands, _ = robot.command(states, u)
+    if isinstance(robot, UnicycleModel):
+        extras = {**extras, "u_bar": u, "wheels": robot.wheels(commands)}
     integrals = {"e_norm": float(ints[-1, 0])}
     if law.approximate:
         integrals["delta_norm"] = float(ints[-1, 1])
@@ -180,9 +193,9 @@ def simulate_continuous(
         t=tt,
         reference=m,
         reference_velocity=dm,
-        states=z.copy(),
-        outputs=z.copy(),
-        commands=u,
+        states=states.copy(),
+        outputs=robot.outputs(states),
+        commands=commands,
         errors=e,
         deltas=deltas,
         integrals=integrals,

@@ -69,9 +69,11 @@ def linear_response(
     x_h0 = np.asarray(x0, dtype=np.float64) - xp(np.zeros(()))
     steps = np.diff(tt)
     out = np.empty((tt.shape[0], loop.n_states, 2))
-    if tt.shape[0] > 1 and np.allclose(steps, steps[0], rtol=1e-12, atol=0.0):
-        # Uniform grid: one matrix exponential, then powers of it.
-        E = expm(loop.A * steps[0])
+    h = (tt[-1] - tt[0]) / max(tt.shape[0] - 1, 1)
+    if tt.shape[0] > 1 and np.allclose(steps, h, rtol=1e-9, atol=0.0):
+        # Uniform grid (linspace jitters its steps by ~N eps): one matrix exponential, then
+        # powers of it.
+        E = expm(loop.A * h)
         xh = expm(loop.A * tt[0]) @ x_h0
         for j in range(tt.shape[0]):
             out[j] = xh

@@ -6,16 +6,26 @@ from collections.abc import Callable
 from dataclasses import replace
 
 from formtrack._types import Trajectory
+from formtrack.errors import FormtrackError
+from formtrack.models import PointModel
 from formtrack.scenario import Scenario
 from formtrack.sim.continuous import simulate_continuous
 from formtrack.sim.exact import simulate_exact
+from formtrack.sim.sampled import Avoidance, simulate_sampled
 
-Engine = Callable[[Scenario, Callable[[float], None] | None], Trajectory]
+Progress = Callable[[float], None]
+Engine = Callable[[Scenario, Progress | None], Trajectory]
 
 
-def _continuous(s: Scenario, progress: Callable[[float], None] | None) -> Trajectory:
+def _continuous(s: Scenario, progress: Progress | None) -> Trajectory:
     sim = s.simulation
+    model = s.build_model()
     if sim.method == "exact":
+        if not isinstance(model, PointModel):
+            raise FormtrackError(
+                "simulation.method 'exact' solves point robots; for unicycles the controlled "
+                "points follow the same solution (run the point-robot scenario)"
+            )
         return simulate_exact(
             s.build_formation(), s.build_path(), s.build_law(), s.initial_positions(), s.time_grid()
         )
@@ -23,8 +33,9 @@ def _continuous(s: Scenario, progress: Callable[[float], None] | None) -> Trajec
         s.build_formation(),
         s.build_path(),
         s.build_law(),
-        s.initial_positions(),
+        s.initial_states(),
         s.time_grid(),
+        model=model,
         method=sim.method,
         rtol=sim.rtol,
         atol=sim.atol,
@@ -32,11 +43,28 @@ def _continuous(s: Scenario, progress: Callable[[float], None] | None) -> Trajec
     )
 
 
+def _sampled(s: Scenario, progress: Progress | None) -> Trajectory:
+    sim = s.simulation
+    return simulate_sampled(
+        s.build_formation(),
+        s.build_path(),
+        s.build_law(),
+        s.initial_states(),
+        sim.t_final,
+        sim.dt,
+        model=s.build_model(),
+        sensing=s.build_sensing(),
+        safety=Avoidance(s.safety.avoidance_radius, s.safety.avoidance_gain),
+        output_every=round(s.output_dt / sim.dt),
+        progress=progress,
+    )
+
+
 #: Engines by ``simulation.mode``.
-ENGINES: dict[str, Engine] = {"continuous": _continuous}
+ENGINES: dict[str, Engine] = {"continuous": _continuous, "sampled": _sampled}
 
 
-def simulate(scenario: Scenario, progress: Callable[[float], None] | None = None) -> Trajectory:
+def simulate(scenario: Scenario, progress: Progress | None = None) -> Trajectory:
     """Run ``scenario`` on the engine its ``simulation.mode`` names.
 
     Parameters
