@@ -3,8 +3,9 @@
 The state is ``[s (n, d), eta_j (for robots whose velocity is estimated), eta_m, I_e, I_d]``
 flattened, with ``s`` the robot states of the model (positions, or unicycle poses) and the
 law acting on the model's controlled points z = outputs(s). ``I_e`` and ``I_d`` integrate
-sqrt(sum ||e_i||^2) and the delta norm alongside the loop, so e_tilde and delta_tilde are true integrals, not sums over the output grid
-(a small tau's start-up transient lasts milliseconds).
+sqrt(sum ||e_i||^2) and the delta norm alongside the loop, so e_tilde and delta_tilde are
+true integrals, not sums over the output grid (a small tau's start-up transient lasts
+milliseconds).
 
 The right-hand side is vectorised (``y`` may be ``(N, k)``), which makes the implicit
 solvers' finite-difference Jacobians one call.
