@@ -47,6 +47,8 @@ class Formation:
             raise ValueError(f"a formation needs exactly one leader (parent -1), got {roots.size}")
         if np.any(parents >= n) or np.any(parents == np.arange(n)):
             raise ValueError("parents must index other robots of the formation")
+        if np.any(offsets[roots[0]] != 0.0):
+            raise ValueError(f"the leader's offset row must be zero, got {offsets[roots[0]]}")
         _check_reaches_leader(parents, int(roots[0]))
         object.__setattr__(self, "parents", parents)
         object.__setattr__(self, "offsets", offsets)

@@ -52,6 +52,14 @@ class Law:
     filter_init: FilterInit = "zero"
 
     def __post_init__(self) -> None:
+        if self.name not in LAWS:
+            raise ValueError(f"law must be one of {', '.join(LAWS)}, got {self.name!r}")
+        if self.velocities not in ("exact", "approximate"):
+            raise ValueError(
+                f"velocities must be 'exact' or 'approximate', got {self.velocities!r}"
+            )
+        if not (self.k > 0 and self.km > 0):
+            raise ValueError(f"gains must be > 0, got k={self.k}, km={self.km}")
         if self.approximate and (self.tau is None or not self.tau > 0):
             raise ValueError(f"approximate velocities need tau > 0, got {self.tau}")
 

@@ -1,8 +1,9 @@
 """``formtrack reproduce``: the paper's simulations regenerated, with a report beside them.
 
 Writes Fig. 3 (a, b), Fig. 5/6 (a, b) and the Remark 2 case as PNG and SVG, Table 1 for
-tau = 0.5 and 0.005 computed beside the printed values, and ``report.md`` explaining what
-the paper leaves ambiguous or gets wrong and what formtrack does instead.
+tau = 0.5 and 0.005 computed beside the printed values, the counterparts of Figs. 8-12
+(Experiments 1-4 on simulated Create robots, :mod:`formtrack.experiments`), and ``report.md``
+explaining what the paper leaves ambiguous or gets wrong and what formtrack does instead.
 """
 
 from __future__ import annotations
@@ -14,9 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
+from formtrack.experiments import (
+    EXPERIMENTS,
+    experiments_report,
+    run_experiment,
+    write_experiment_figures,
+)
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.records import write_json
-from formtrack.scenario import Scenario, load_scenario
+from formtrack.scenario import Scenario, load_preset
 from formtrack.sim import simulate, simulate_exact
 
 #: Table 1 as printed (its garbled layout read as tau | gamma1 e, delta | gamma2 e, delta).
@@ -62,7 +69,7 @@ def table1() -> list[TableCell]:
     """Compute Table 1 with ``filter_init`` zero and measured."""
     cells = []
     for (tau, law), preset in TABLE1_PRESETS.items():
-        s = load_scenario(preset)
+        s = load_preset(preset)
         zero = compute_metrics(simulate(_with_filter_init(s, "zero")))
         measured = compute_metrics(simulate(_with_filter_init(s, "measured")))
         cells.append(TableCell(tau, law, zero, measured, TABLE1_PAPER[(tau, law)]))
@@ -71,7 +78,7 @@ def table1() -> list[TableCell]:
 
 def _engine_agreement() -> float:
     """Largest difference between the continuous engine and the exact solution (Fig. 5a)."""
-    s = load_scenario("paper-fig5a")
+    s = load_preset("paper-fig5a")
     a = simulate(s)
     b = simulate_exact(
         s.build_formation(),
@@ -98,13 +105,16 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
     try:
         fig_metrics: dict[str, Metrics] = {}
         for key, (preset, title) in FIGURES.items():
-            traj = simulate(load_scenario(preset))
+            traj = simulate(load_preset(preset))
             fig_metrics[key] = compute_metrics(traj)
             save_figure(figure_paper(traj, title=title), staging / key)
             steps.update()
         cells = table1()
         steps.update()
         agreement = _engine_agreement()
+        steps.update()
+        results = [run_experiment(i) for i in EXPERIMENTS]
+        write_experiment_figures(results, staging)
         steps.update()
         write_json(
             {
@@ -117,7 +127,8 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
             },
             staging / "table1.json",
         )
-        (staging / "report.md").write_text(_report(cells, fig_metrics, agreement), encoding="utf-8")
+        report = _report(cells, fig_metrics, agreement) + "\n" + experiments_report(results)
+        (staging / "report.md").write_text(report, encoding="utf-8")
         folder.mkdir(parents=True, exist_ok=True)
         for item in staging.iterdir():
             target = folder / item.name

@@ -310,17 +310,28 @@ def load_scenario(source: str | FilePath | Mapping[str, Any]) -> Scenario:
     """Load a scenario from a mapping, a YAML file or a bundled preset name.
 
     A string that names an existing file is read as a file; otherwise it must be a preset
-    (``formtrack scenarios`` lists them).
+    (``formtrack scenarios`` lists them). A folder of the same name as a preset does not hide
+    the preset.
     """
     if isinstance(source, Mapping):
         return parse_scenario(source)
-    from formtrack.presets import preset_names, preset_path
+    from formtrack.presets import preset_names
 
     path = FilePath(source)
-    if not path.exists() and str(source) in preset_names():
-        path = preset_path(str(source))
-        return parse_scenario(read_yaml(path, str(source)), str(source))
+    if not path.is_file() and str(source) in preset_names():
+        return load_preset(str(source))
     return parse_scenario(read_yaml(path, str(source)), str(source))
+
+
+def load_preset(name: str) -> Scenario:
+    """Load the bundled preset ``name`` (``formtrack scenarios`` lists them)."""
+    from formtrack.presets import preset_names, preset_path
+
+    if name not in preset_names():
+        close = difflib.get_close_matches(name, preset_names(), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise ScenarioError(f"no preset named '{name}'{hint}")
+    return parse_scenario(read_yaml(preset_path(name), name), name)
 
 
 def read_yaml(path: FilePath, label: str) -> Any:

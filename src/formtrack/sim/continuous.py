@@ -153,6 +153,8 @@ def simulate_continuous(
         ``[0, t[-1]]``.
     """
     tt = np.asarray(t, dtype=np.float64)
+    if tt.ndim != 1 or tt.shape[0] < 2 or tt[0] != 0.0:
+        raise ValueError("t must be a 1-D grid of at least two times starting at 0")
     s0 = np.asarray(initial, dtype=np.float64)
     robot = PointModel() if model is None else model
     loop = _Loop(formation, path, law, robot)

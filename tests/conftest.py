@@ -1,0 +1,71 @@
+"""Shared, deliberately non-unit test parameters (style guide: no k = km = tau = 1 tests).
+
+Robots are rows, 0-based: the paper's R_i is row ``i - 1`` and the leader R_n is the last row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from formtrack.formation import Formation
+from formtrack.paths import Circle, Lemniscate, Line
+
+
+@dataclass(frozen=True)
+class Params:
+    k: float = 1.7
+    km: float = 0.6
+    tau: float = 0.3
+    n: int = 5
+
+
+P = Params()
+
+# c_21, c_32, c_43, c_54: all different, none axis-aligned, none unit.
+OFFSETS = np.array([[0.5, -0.3], [-0.4, 0.7], [0.9, 0.2], [-0.6, -0.8]])
+
+# Initial positions of R_1..R_5 (leader last), far from the formation and from the path.
+Z0 = np.array([[1.9, -2.2], [-1.3, 0.4], [2.6, 1.7], [-0.8, -1.5], [0.35, 2.45]])
+
+
+@pytest.fixture
+def params() -> Params:
+    return P
+
+
+@pytest.fixture
+def offsets() -> np.ndarray:
+    return OFFSETS.copy()
+
+
+@pytest.fixture
+def chain5() -> Formation:
+    return Formation.chain(OFFSETS)
+
+
+@pytest.fixture
+def z0() -> np.ndarray:
+    return Z0.copy()
+
+
+@pytest.fixture
+def circle() -> Circle:
+    return Circle(center=np.array([2.1, -0.7]), radius=1.3, omega=0.37, phase=0.4)
+
+
+@pytest.fixture
+def line() -> Line:
+    return Line(start=np.array([0.3, -1.1]), velocity=np.array([0.45, -0.25]))
+
+
+@pytest.fixture
+def lemniscate() -> Lemniscate:
+    return Lemniscate(center=np.array([-0.5, 1.2]), size=1.6, omega=0.29)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20240611)
