@@ -18,6 +18,16 @@ from formtrack.errors import FormtrackError
 DEFAULT_SCENARIO = "paper-fig5a"
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors."""
 
@@ -127,6 +137,33 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from formtrack.animation import animate_run
+
+    bar = tqdm(desc="animate", unit="frame", disable=None, leave=False)
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        out = animate_run(
+            args.run_dir,
+            args.out,
+            fps=args.fps,
+            speed=args.speed,
+            trail=args.trail,
+            progress=update,
+        )
+    finally:
+        bar.close()
+    if not args.quiet:
+        print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``formtrack``."""
     p = _Parser(prog="formtrack", description=__doc__.splitlines()[0] if __doc__ else None)
@@ -157,6 +194,21 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario file without running it")
     v.add_argument("scenario")
     v.set_defaults(func=_cmd_validate)
+
+    a = sub.add_parser("animate", help="render a run folder as a GIF or MP4")
+    a.add_argument("run_dir", type=Path, help="a folder written by formtrack run (or a live run)")
+    a.add_argument(
+        "--out", type=Path, default=None, help="output .gif or .mp4 (default RUN_DIR/animation.gif)"
+    )
+    a.add_argument("--fps", type=_positive, default=20.0, help="frames per second (default 20)")
+    a.add_argument(
+        "--speed", type=_positive, default=4.0, help="run seconds per animation second (default 4)"
+    )
+    a.add_argument(
+        "--trail", type=_positive, default=8.0, help="trail length in run seconds (default 8)"
+    )
+    a.add_argument("--quiet", action="store_true")
+    a.set_defaults(func=_cmd_animate)
 
     rp = sub.add_parser(
         "reproduce", help="regenerate the paper's figures and Table 1 with a report"

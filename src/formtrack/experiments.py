@@ -42,13 +42,15 @@ class ExperimentResult:
 
     def late(self, traj: Trajectory) -> np.ndarray:
         """Mask of the samples in the last quarter of the run."""
-        return traj.t >= traj.t[-1] * (1 - LATE)
+        mask: np.ndarray = traj.t >= traj.t[-1] * (1 - LATE)
+        return mask
 
     @property
     def settled_speeds(self) -> np.ndarray:
         """Mean [v, w] per robot over the last quarter of the sampled run, shape (n, 2)."""
         s = self.sampled
-        return np.asarray(s.commands[self.late(s)].mean(axis=0))
+        out: np.ndarray = s.commands[self.late(s)].mean(axis=0)
+        return out
 
     @property
     def heading_spread(self) -> float:
