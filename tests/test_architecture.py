@@ -32,11 +32,13 @@ LAYERS = {
     "analysis": 4.0,
     "plotting": 5.0,
     "plotting_unicycle": 5.1,
+    "plotting_analysis": 5.0,
     "animation": 5.2,
     "experiments": 5.4,
     "runs": 5.3,
     "reproduce": 5.6,
     "cli": 6.0,
+    "cli_analyze": 6.0,
     "__main__": 6.0,
     "__init__": 6.0,
 }
@@ -79,7 +81,8 @@ def test_imports_point_down(path: Path) -> None:
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
 def test_matplotlib_only_in_plotting(path: Path) -> None:
-    if _top(path) == "plotting":
+    # The picture layer: plotting*, animation (STYLE.md, L5).
+    if _top(path).startswith("plotting") or _top(path) == "animation":
         return
     for name in _imports(path):
         assert not name.startswith("matplotlib"), f"{path.name} imports {name}"
