@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -177,19 +178,8 @@ def animate_run(
     if (folder / SCENARIO_FILE).is_file():
         scenario = load_scenario(folder / SCENARIO_FILE)
         parents = scenario.build_formation().parents
-        traj = Trajectory(
-            traj.t,
-            traj.reference,
-            traj.reference_velocity,
-            traj.states,
-            traj.outputs,
-            traj.commands,
-            traj.errors,
-            traj.deltas,
-            traj.integrals,
-            traj.extras,
-            {**traj.metadata, "scenario": scenario.name, "law": scenario.build_law().label},
-        )
+        meta = {"scenario": scenario.name, "law": scenario.build_law().label}
+        traj = replace(traj, metadata={**traj.metadata, **meta})
     return animate(
         traj,
         out or folder / "animation.gif",

@@ -365,13 +365,14 @@ def save_run_figures(traj: Trajectory, folder: str | Path) -> list[Path]:
     """
     folder = Path(folder)
     figures = {
-        "workspace": plot_workspace(traj).get_figure(),
-        "errors": plot_errors(traj).get_figure(),
+        "workspace": plot_workspace(traj).get_figure(root=True),
+        "errors": plot_errors(traj).get_figure(root=True),
         "summary": figure_run(traj),
     }
     paths: list[Path] = []
     for name, fig in figures.items():
-        assert isinstance(fig, Figure)
+        if not isinstance(fig, Figure):  # get_figure() is typed Figure | SubFigure | None
+            raise TypeError(f"expected a Figure for {name}, got {type(fig).__name__}")
         if not fig.get_suptitle():
             fig.suptitle(_title(traj), fontsize="medium")
         paths += save_figure(fig, folder / name, formats=("png",))

@@ -12,6 +12,7 @@ every law here, so it is invertible.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
@@ -133,19 +134,7 @@ def simulate_exact(
     ints = {"e_norm": float(res[0])}
     if law.approximate:
         ints["delta_norm"] = float(res[1])
-    return Trajectory(
-        traj.t,
-        traj.reference,
-        traj.reference_velocity,
-        traj.states,
-        traj.outputs,
-        traj.commands,
-        traj.errors,
-        traj.deltas,
-        ints,
-        traj.extras,
-        traj.metadata,
-    )
+    return replace(traj, integrals=ints)
 
 
 def _record(
