@@ -217,6 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--force", action="store_true", help="replace files in a non-empty --out")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_reproduce)
+
+    from formtrack.cli_analyze import add_analyze_parser
+
+    add_analyze_parser(sub)
     return p
 
 

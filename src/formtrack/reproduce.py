@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from formtrack.analysis import prediction_table, simulated_quantities
 from formtrack.experiments import (
     EXPERIMENTS,
     experiments_report,
@@ -104,9 +105,12 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
     )
     try:
         fig_metrics: dict[str, Metrics] = {}
+        cases = []
         for key, (preset, title) in FIGURES.items():
-            traj = simulate(load_preset(preset))
+            scenario = load_preset(preset)
+            traj = simulate(scenario)
             fig_metrics[key] = compute_metrics(traj)
+            cases.append((key, scenario, fig_metrics[key].to_dict() | simulated_quantities(traj, scenario)))
             save_figure(figure_paper(traj, title=title), staging / key)
             steps.update()
         cells = table1()
@@ -127,7 +131,13 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
             },
             staging / "table1.json",
         )
-        report = _report(cells, fig_metrics, agreement) + "\n" + experiments_report(results)
+        theory = (
+            "## Theory beside simulation\n\n"
+            "Predictions of `formtrack.analysis` (closed-form spectrum, frequency response, bound"
+            " (27); see docs/analysis.md) beside what the simulations above measured.\n\n"
+            + prediction_table(cases)
+        )
+        report = "\n".join([_report(cells, fig_metrics, agreement), theory, experiments_report(results)])
         (staging / "report.md").write_text(report, encoding="utf-8")
         folder.mkdir(parents=True, exist_ok=True)
         for item in staging.iterdir():

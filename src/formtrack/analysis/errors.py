@@ -171,9 +171,7 @@ def error_dynamics(formation: Formation, law: Law) -> ErrorDynamics:
         labels.append(f"delta{n + 1}")
     delta_columns = np.append(est_rows, n) if law.approximate else np.zeros(0, dtype=np.int64)
     order = _triangular_order(formation, rank, last if law.approximate else -1)
-    return ErrorDynamics(
-        E, F, T, Tw, h, tuple(labels), n, delta_columns.astype(np.int64), order
-    )
+    return ErrorDynamics(E, F, T, Tw, h, tuple(labels), n, delta_columns.astype(np.int64), order)
 
 
 def _tau(law: Law) -> float:

@@ -173,5 +173,5 @@ def _record(
         errors=e,
         deltas=deltas,
         extras=extras,
-        metadata={"engine": "exact", "law": law.label},
+        metadata={"engine": "exact", "solver": "closed form", "law": law.label},
     )

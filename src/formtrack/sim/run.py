@@ -9,7 +9,7 @@ from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.models import PointModel
 from formtrack.scenario import Scenario
-from formtrack.sim.continuous import simulate_continuous
+from formtrack.sim.continuous import choose_solver, simulate_continuous
 from formtrack.sim.exact import simulate_exact
 from formtrack.sim.sampled import Avoidance, simulate_sampled
 
@@ -20,7 +20,18 @@ Engine = Callable[[Scenario, Progress | None], Trajectory]
 def _continuous(s: Scenario, progress: Progress | None) -> Trajectory:
     sim = s.simulation
     model = s.build_model()
-    if sim.method == "exact":
+    method = sim.method
+    path = s.build_path()
+    if (
+        method == "auto"
+        and isinstance(model, PointModel)
+        and path.harmonics() is not None
+        and choose_solver(s.build_law(), sim.t_final) != "DOP853"
+    ):
+        # A stiff point-robot loop on a closed-form path: the exact solution is both
+        # faster than an implicit solver and free of its error.
+        method = "exact"
+    if method == "exact":
         if not isinstance(model, PointModel):
             raise FormtrackError(
                 "simulation.method 'exact' solves point robots; for unicycles the controlled "
