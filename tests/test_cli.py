@@ -214,3 +214,12 @@ def test_validate(scenario_file: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert capsys.readouterr().out.startswith(
         "ok: short: 4 point robots, gamma2-approximate (tau=0.3)"
     )
+
+
+def test_default_folder_name_is_one_safe_component(tmp_path: Path) -> None:
+    from formtrack.runs import default_folder
+
+    s = load_scenario("paper-fig3a").model_copy(update={"name": "../../etc/my run: v2"})
+    folder = default_folder(s, tmp_path)
+    assert folder.parent == tmp_path
+    assert folder.name.startswith("etc-my-run-v2-")

@@ -7,6 +7,7 @@ is never touched unless ``force`` is set.
 
 from __future__ import annotations
 
+import re
 import shutil
 import tempfile
 import time
@@ -45,7 +46,9 @@ class RunResult:
 def default_folder(scenario: Scenario, root: Path = Path("runs")) -> Path:
     """A new folder under ``root`` named after the scenario and the time."""
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = root / f"{scenario.name or 'run'}-{stamp}"
+    # A scenario's name is free text: keep it to one safe path component.
+    label = re.sub(r"[^A-Za-z0-9._-]+", "-", scenario.name or "run").strip("-.") or "run"
+    base = root / f"{label[:80]}-{stamp}"
     folder, k = base, 2
     while folder.exists():
         folder, k = Path(f"{base}-{k}"), k + 1
