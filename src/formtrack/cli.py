@@ -62,6 +62,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_output_folder(args.out, args.force)
     update, close = _progress_bar(scenario.simulation.t_final, scenario.name or "run")
+    if args.metrics_only:
+        from formtrack.runs import run_metrics
+
+        try:
+            done = run_metrics(scenario, args.out, force=args.force, progress=update)
+        finally:
+            close()
+        if not args.quiet:
+            m = done.metrics
+            print(
+                f"{done.scenario.name or '(unnamed)'}: n = {m.n_robots}, engine {done.engine}, "
+                f"{done.wall_time:.2f} s; e_tilde {m.e_tilde:.6g}, final_error_norm "
+                f"{m.final_error_norm:.6g}; wrote {done.folder}"
+            )
+        return 0
     try:
         result = run_scenario(
             scenario, args.out, figures=not args.no_figures, force=args.force, progress=update
@@ -184,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--force", action="store_true", help="replace the run files of a non-empty --out"
     )
     r.add_argument("--no-figures", action="store_true", help="skip figures/")
+    r.add_argument(
+        "--metrics-only",
+        action="store_true",
+        help="write only metrics.json (no trajectory, no figures): for very large runs",
+    )
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.set_defaults(func=_cmd_run)
 
@@ -219,8 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=_cmd_reproduce)
 
     from formtrack.cli_analyze import add_analyze_parser
+    from formtrack.cli_live import add_live_parsers
+    from formtrack.cli_sweep import add_sweep_parser
 
     add_analyze_parser(sub)
+    add_sweep_parser(sub)
+    add_live_parsers(sub)
     return p
 
 

@@ -12,7 +12,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
 
@@ -27,7 +27,8 @@ from formtrack.records import (
     write_trajectory_csv,
 )
 from formtrack.scenario import Scenario
-from formtrack.sim import simulate
+from formtrack.sim import choose_engine, simulate
+from formtrack.sim.compiled import BatchResult
 
 FIGURES_DIR = "figures"
 
@@ -126,3 +127,95 @@ def _move_into_place(staging: Path, folder: Path) -> None:
         elif target.exists():
             target.unlink()
         item.rename(target)
+
+
+@dataclass(frozen=True)
+class MetricsResult:
+    """What :func:`run_metrics` produced: ``metrics.json`` only, no trajectory."""
+
+    folder: Path
+    scenario: Scenario
+    metrics: Metrics
+    engine: str
+    wall_time: float
+
+
+def batch_metrics(result: BatchResult, b: int = 0) -> Metrics:
+    """Member ``b`` of a compiled batch run as :class:`~formtrack.metrics.Metrics`.
+
+    Fleets above the engine's per-robot limit get empty per-robot lists; the largest
+    amplitude is in ``extra["steady_state_amplitude_max"]`` either way.
+    """
+    amp = result.steady_state_amplitude
+    rms = result.rms_error
+    dt_ = result.delta_tilde
+    return Metrics(
+        e_tilde=float(result.e_tilde[b]),
+        delta_tilde=None if dt_ is None else float(dt_[b]),
+        final_error_norm=float(result.final_error_norm[b]),
+        steady_state_amplitude=[] if amp is None else [float(a) for a in amp[b]],
+        max_error_norm=float(result.max_error_norm[b]),
+        rms_error=[] if rms is None else [float(r) for r in rms[b]],
+        t_final=result.t_final,
+        n_robots=result.n_robots,
+        integration="trapezoid over every sample",
+        extra={
+            "min_inter_robot_distance": float(result.min_inter_robot_distance[b]),
+            "saturated_steps": int(result.saturated_steps[b]),
+            "dropped_frames": 0,
+            "steady_state_amplitude_max": float(result.steady_state_amplitude_max[b]),
+            "min_distance_every": int(result.metadata["min_distance_every"]),
+        },
+    )
+
+
+def scenario_metrics(
+    scenario: Scenario, progress: Callable[[float], None] | None = None
+) -> tuple[Metrics, str]:
+    """The metrics of ``scenario`` and the engine that ran it, storing no trajectory.
+
+    The compiled engine accumulates the metrics on the fly; the others simulate a trajectory
+    and reduce it with :func:`~formtrack.metrics.compute_metrics`.
+    """
+    engine = choose_engine(scenario)
+    if engine == "compiled":
+        from formtrack.sim.compiled import simulate_scenarios
+
+        return batch_metrics(simulate_scenarios([scenario], progress=progress)), engine
+    metrics = compute_metrics(simulate(scenario, progress))
+    amp = metrics.steady_state_amplitude
+    extra = {**metrics.extra, "steady_state_amplitude_max": max(amp) if amp else 0.0}
+    return replace(metrics, extra=extra), engine
+
+
+def run_metrics(
+    scenario: Scenario,
+    folder: Path | None = None,
+    *,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> MetricsResult:
+    """Simulate ``scenario`` and write only ``metrics.json`` into ``folder`` (``--metrics-only``).
+
+    For very large fleets: with the compiled engine nothing of size (time x robots) is stored.
+    """
+    folder = default_folder(scenario) if folder is None else folder
+    check_output_folder(folder, force)
+    start = time.perf_counter()
+    metrics, engine = scenario_metrics(scenario, progress)
+    wall = time.perf_counter() - start
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        info = {
+            **metrics.to_dict(),
+            "scenario": scenario.name,
+            "law": scenario.build_law().label,
+            "engine": engine,
+            "wall_time_s": wall,
+        }
+        write_json(info, staging / METRICS_FILE)
+        _move_into_place(staging, folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return MetricsResult(folder, scenario, metrics, engine, wall)

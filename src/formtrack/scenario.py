@@ -33,6 +33,8 @@ Positive = Annotated[float, Field(strict=True, gt=0)]
 NonNegative = Annotated[float, Field(strict=True, ge=0)]
 Count = Annotated[int, Field(strict=True, ge=0)]
 Vec2 = Annotated[list[Num], Field(min_length=2, max_length=2)]
+Pixels = Annotated[int, Field(strict=True, gt=0)]
+Row3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
 
 #: Most output rows a run may ask for (t_final / output_dt + 1).
 MAX_OUTPUT_ROWS = 10_000_000
@@ -42,18 +44,38 @@ class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+class LayoutSpec(_Spec):
+    """``robots.layout``: where ``robots.count`` robots start, instead of listing rows.
+
+    ``type: line``: R_i at ``origin + (i - 1) spacing``, all with heading ``heading`` (rad,
+    unicycles only).
+    """
+
+    type: Literal["line"] = "line"
+    origin: Vec2 = [0.0, 0.0]
+    spacing: Vec2
+    heading: Num = 0.0
+
+
+FleetCount = Annotated[int, Field(strict=True, ge=1)]
+
+
 class PointRobotsSpec(_Spec):
     """``robots`` for point robots: initial positions, one row per robot, the leader last."""
 
     model: Literal["point"] = "point"
-    initial: list[list[Num]] = Field(min_length=1)
+    initial: Annotated[list[list[Num]], Field(min_length=1)] | None = None
+    count: FleetCount | None = None
+    layout: LayoutSpec | None = None
 
 
 class UnicycleRobotsSpec(_Spec):
     """``robots`` for unicycles: initial ``[x, y, theta]`` rows and the platform's geometry."""
 
     model: Literal["unicycle"]
-    initial: list[list[Num]] = Field(min_length=1)
+    initial: Annotated[list[list[Num]], Field(min_length=1)] | None = None
+    count: FleetCount | None = None
+    layout: LayoutSpec | None = None
     offset_distance: Num = 0.15
     wheel_radius: Positive = 0.03
     axle_length: Positive = 0.25
@@ -66,9 +88,13 @@ ROBOT_MODELS = ("point", "unicycle")
 
 
 class FormationSpec(_Spec):
-    """``formation``: offsets c_21, c_32, ...: the position of R_i relative to R_(i+1)."""
+    """``formation``: offsets c_21, c_32, ...: the position of R_i relative to R_(i+1).
 
-    offsets: list[Vec2]
+    ``repeat: [cx, cy]`` instead of ``offsets`` uses the same offset for every link.
+    """
+
+    offsets: list[Vec2] | None = None
+    repeat: Vec2 | None = None
 
 
 class CircleSpec(_Spec):
@@ -142,6 +168,7 @@ class SimulationSpec(_Spec):
     method: Literal["auto", "exact", "RK45", "DOP853", "Radau", "BDF", "LSODA"] = "auto"
     rtol: Positive = 1e-9
     atol: Positive = 1e-11
+    engine: Literal["auto", "reference", "compiled"] = "auto"
 
 
 class SensingSpec(_Spec):
@@ -163,6 +190,107 @@ class SafetySpec(_Spec):
     avoidance_gain: Positive = 0.05
 
 
+class CameraSpec(_Spec):
+    """``live.camera``: where the live loop's frames come from (``--emulate`` films its own)."""
+
+    source: Literal["opencv", "genicam", "folder"] = "opencv"
+    device: Annotated[int, Field(strict=True, ge=0)] | str = 0
+    serial: str | None = None
+    fps: Positive | None = None
+    resolution: list[Pixels] | None = None
+    exposure_us: Positive | None = None
+
+
+class TrackerSpec(_Spec):
+    """``live.tracker``: the two white marks of each robot and how they are followed."""
+
+    threshold: Annotated[int, Field(strict=True, ge=1, le=254)] = 100
+    rear_diameter: Positive = 0.06
+    front_diameter: Positive = 0.04
+    pair_tolerance: Annotated[float, Field(strict=True, gt=0, lt=1)] = 0.3
+    gate: Positive = 0.05
+    acquire_gate: Positive = 0.3
+
+
+class LinkSpec(_Spec):
+    """``live.robots``: one serial port per robot (the paper's Bluetooth links)."""
+
+    model: Literal["create", "create2"] = "create"
+    ports: list[str] = []
+    baud: Annotated[int, Field(strict=True, gt=0)] | None = None
+    mode: Literal["safe", "full"] = "safe"
+    command_interval: Annotated[float, Field(strict=True, ge=0.015)] = 0.015
+    reply_timeout: Positive = 1.0
+
+
+class LiveSafetySpec(_Spec):
+    """``live.safety``: the watchdog, the arena and the limits of a live run."""
+
+    watchdog_timeout: Positive = 0.25
+    stall_timeout: Positive = 0.25
+    arena: list[Vec2] | None = None
+    max_wheel_speed: Annotated[float, Field(strict=True, gt=0, le=0.5)] = 0.5
+    min_distance: NonNegative = 0.35
+    saturation_allowed_s: NonNegative = 5.0
+
+
+class DeadlinesSpec(_Spec):
+    """``live.deadlines``: per-stage budgets of one frame (ms); a frame over one is a miss."""
+
+    track_ms: Positive = 2.0
+    control_ms: Positive = 1.0
+    send_ms: Positive = 2.0
+    total_ms: Positive = 4.0
+
+
+class FaultSpec(_Spec):
+    """``live.emulate.faults[i]``: hide a robot from the camera, or unplug its link."""
+
+    type: Literal["hide", "unplug"]
+    robot: Annotated[int, Field(strict=True, ge=1)]
+    at: NonNegative
+    until: Positive | None = None
+
+
+class EmulateSpec(_Spec):
+    """``live.emulate``: the synthetic camera and the emulated Creates of ``--emulate``."""
+
+    resolution: list[Pixels] = [1024, 768]
+    view: list[Vec2] | None = None
+    height: Positive = 2.5
+    tilt: Annotated[float, Field(strict=True, ge=0, le=30)] = 0.0
+    distortion: Annotated[list[Num], Field(min_length=5, max_length=5)] | None = None
+    blur: NonNegative = 0.7
+    noise: NonNegative = 1.5
+    exposure: Positive = 1.0
+    update_period: NonNegative = 0.015
+    seed: Count = 0
+    faults: list[FaultSpec] = []
+
+
+class LiveSpec(_Spec):
+    """``live``: the real-time platform of Section 6 (``formtrack live``)."""
+
+    camera: CameraSpec = CameraSpec()
+    calibration: str | None = None
+    tracker: TrackerSpec = TrackerSpec()
+    robots: LinkSpec = LinkSpec()
+    safety: LiveSafetySpec = LiveSafetySpec()
+    deadlines: DeadlinesSpec = DeadlinesSpec()
+    emulate: EmulateSpec = EmulateSpec()
+    log_flush: Annotated[float, Field(strict=True, gt=0, le=1)] = 0.2
+
+
+class CalibrationSpec(_Spec):
+    """A camera calibration file: floor points seen in the image (``formtrack calibrate``)."""
+
+    image_points: list[Vec2] = Field(min_length=4)
+    world_points: list[Vec2] = Field(min_length=4)
+    camera_matrix: Annotated[list[Row3], Field(min_length=3, max_length=3)] | None = None
+    distortion: Annotated[list[Num], Field(min_length=4, max_length=8)] | None = None
+    resolution: list[Pixels] | None = None
+
+
 class Scenario(_Spec):
     """A validated scenario. Build the core objects with the ``build_*`` methods."""
 
@@ -175,15 +303,27 @@ class Scenario(_Spec):
     simulation: SimulationSpec = SimulationSpec()
     sensing: SensingSpec = SensingSpec()
     safety: SafetySpec = SafetySpec()
+    live: LiveSpec | None = None
 
     @property
     def n_robots(self) -> int:
         """Number of robots n."""
-        return len(self.robots.initial)
+        r = self.robots
+        return len(r.initial) if r.initial is not None else int(r.count or 0)
+
+    def formation_offsets(self) -> FloatArray:
+        """``(n - 1, 2)`` offsets c_21, c_32, ... (m), or ``(2,)`` when one serves every link."""
+        f = self.formation
+        if f.repeat is not None:
+            return np.asarray(f.repeat, dtype=np.float64)
+        return np.asarray(f.offsets or [], dtype=np.float64).reshape(-1, 2)
 
     def build_formation(self) -> Formation:
         """The chain of eq. (2)."""
-        return Formation.chain(np.asarray(self.formation.offsets, dtype=np.float64).reshape(-1, 2))
+        c = self.formation_offsets()
+        if c.shape == (2,):
+            c = np.tile(c, (self.n_robots - 1, 1))
+        return Formation.chain(c)
 
     def build_path(self) -> Path:
         """The marching path object."""
@@ -205,7 +345,15 @@ class Scenario(_Spec):
 
     def initial_states(self) -> FloatArray:
         """``(n, d)`` initial states: positions (m), or ``[x, y, theta]`` for unicycles."""
-        return np.asarray(self.robots.initial, dtype=np.float64)
+        r = self.robots
+        if r.initial is not None or r.layout is None:
+            return np.asarray(r.initial, dtype=np.float64)
+        n = self.n_robots
+        pos = np.asarray(r.layout.origin) + np.arange(n)[:, None] * np.asarray(r.layout.spacing)
+        if isinstance(r, UnicycleRobotsSpec):
+            pos = np.column_stack([pos, np.full(n, float(r.layout.heading))])
+        out: FloatArray = pos.astype(np.float64)
+        return out
 
     def initial_positions(self) -> FloatArray:
         """``(n, 2)`` initial controlled points (unicycles: alpha_i of eq. (29))."""
@@ -254,6 +402,7 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "": Scenario,
     "robots.point": PointRobotsSpec,
     "robots.unicycle": UnicycleRobotsSpec,
+    "robots.layout": LayoutSpec,
     "sensing": SensingSpec,
     "safety": SafetySpec,
     "formation": FormationSpec,
@@ -264,6 +413,14 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "path.lemniscate": LemniscateSpec,
     "path.waypoints": WaypointsSpec,
     "path.expression": ExpressionSpec,
+    "live": LiveSpec,
+    "live.camera": CameraSpec,
+    "live.tracker": TrackerSpec,
+    "live.robots": LinkSpec,
+    "live.safety": LiveSafetySpec,
+    "live.deadlines": DeadlinesSpec,
+    "live.emulate": EmulateSpec,
+    "calibration": CalibrationSpec,
 }
 PATH_TYPES = ("circle", "line", "lemniscate", "waypoints", "expression")
 
@@ -383,12 +540,68 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bo
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
+def _check_fleet(s: Scenario) -> None:
+    """robots.count/layout against robots.initial, formation.repeat against offsets."""
+    r, f = s.robots, s.formation
+    if r.initial is not None and r.count is not None:
+        raise ScenarioError(
+            f"robots.initial and robots.count are mutually exclusive; give one, got "
+            f"{_rows(len(r.initial))} and count {r.count}"
+        )
+    if r.layout is not None and r.count is None:
+        raise ScenarioError("robots.layout needs robots.count, got a layout and no count")
+    if r.count is not None and r.layout is None:
+        raise ScenarioError(f"robots.layout is required with robots.count, got count {r.count}")
+    if r.initial is None and r.count is None:
+        raise ScenarioError(
+            "robots.initial is required (one row per robot), or robots.count with robots.layout"
+        )
+    if r.layout is not None and r.layout.heading != 0 and not isinstance(r, UnicycleRobotsSpec):
+        raise ScenarioError(
+            f"robots.layout.heading applies to unicycle robots, got {_show(r.layout.heading)} "
+            f"with model '{r.model}'"
+        )
+    if f.offsets is not None and f.repeat is not None:
+        raise ScenarioError(
+            "formation.offsets and formation.repeat are mutually exclusive; give one, got both"
+        )
+    if f.offsets is None and f.repeat is None:
+        raise ScenarioError(
+            "formation.offsets is required (one [cx, cy] per follower), or formation.repeat"
+        )
+
+
+def _check_engine(s: Scenario) -> None:
+    """simulation.engine 'compiled': sampled mode, ideal or quantised sensing, no avoidance."""
+    sim = s.simulation
+    if sim.engine != "compiled":
+        return
+    if sim.mode != "sampled":
+        raise ScenarioError(
+            f"simulation.engine 'compiled' needs simulation.mode 'sampled', got '{sim.mode}'"
+        )
+    for key in ("noise_std", "heading_noise_std", "latency_steps", "drop_rate", "comm_delay_steps"):
+        value = getattr(s.sensing, key)
+        if value != 0:
+            raise ScenarioError(
+                f"simulation.engine 'compiled' supports ideal or quantised sensing only; "
+                f"sensing.{key} must be 0, got {_show(value)} (use engine 'reference')"
+            )
+    if s.safety.avoidance_radius != 0:
+        raise ScenarioError(
+            "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, "
+            f"got {_show(s.safety.avoidance_radius)} (use engine 'reference')"
+        )
+
+
 def _check(s: Scenario) -> None:
     """Rules that span fields (pydantic checked each field alone)."""
+    _check_fleet(s)
+    _check_engine(s)
     n = s.n_robots
     unicycle = isinstance(s.robots, UnicycleRobotsSpec)
     width, names = (3, "x, y, theta") if unicycle else (2, "x, y")
-    for i, row in enumerate(s.robots.initial):
+    for i, row in enumerate(s.robots.initial or []):
         if len(row) != width:
             raise ScenarioError(
                 f"robots.initial[{i}] has {len(row)} numbers; {s.robots.model} robots need "
@@ -399,9 +612,11 @@ def _check(s: Scenario) -> None:
             "robots.offset_distance must be non-zero (the decoupling matrix of eq. (30) has "
             "determinant l), got 0"
         )
-    if len(s.formation.offsets) != n - 1:
+    offsets = s.formation.offsets
+    if offsets is not None and len(offsets) != n - 1:
+        have = f"robots.initial has {n}" if s.robots.initial is not None else f"robots.count is {n}"
         raise ScenarioError(
-            f"formation.offsets has {_rows(len(s.formation.offsets))} but robots.initial has {n}; "
+            f"formation.offsets has {_rows(len(offsets))} but {have}; "
             f"expected {n - 1} (one offset per follower)"
         )
     c = s.control
@@ -418,6 +633,8 @@ def _check(s: Scenario) -> None:
                 raise ScenarioError(f"path.{axis}: {exc}") from None
     sim = s.simulation
     _check_mode(s)
+    if s.live is not None:
+        _check_live(s, s.live)
     output_dt = s.output_dt
     if output_dt > sim.t_final:
         raise ScenarioError(
@@ -502,6 +719,153 @@ def _check_waypoints(p: WaypointsSpec) -> None:
         )
 
 
+def _check_live(s: Scenario, live: LiveSpec) -> None:
+    """Rules of the ``live`` section that span fields."""
+    n = s.n_robots
+    if not isinstance(s.robots, UnicycleRobotsSpec):
+        raise ScenarioError(
+            "live applies to unicycle robots (the Creates of Section 6), got robots.model "
+            f"'{s.robots.model}'"
+        )
+    if s.robots.offset_distance < 0:
+        raise ScenarioError(
+            "robots.offset_distance must be > 0 for a live run (the front mark is l ahead of "
+            f"the rear one), got {_show(s.robots.offset_distance)}"
+        )
+    ports = live.robots.ports
+    if ports and len(ports) != n:
+        raise ScenarioError(
+            f"live.robots.ports has {len(ports)} entr{'y' if len(ports) == 1 else 'ies'} but "
+            f"robots.initial has {n}; expected {n} (one port per robot)"
+        )
+    twice = [p for i, p in enumerate(ports) if p in ports[:i]]
+    if twice:
+        raise ScenarioError(
+            f"live.robots.ports lists {_show(twice[0])} twice; each robot needs its own port"
+        )
+    for key, size in (
+        ("live.camera.resolution", live.camera.resolution),
+        ("live.emulate.resolution", live.emulate.resolution),
+    ):
+        if size is not None and len(size) != 2:
+            raise ScenarioError(f"{key} must be [width, height] in pixels, got {_show(size)}")
+    for key, box in (
+        ("live.safety.arena", live.safety.arena),
+        ("live.emulate.view", live.emulate.view),
+    ):
+        if box is not None and (
+            len(box) != 2 or not (box[0][0] < box[1][0] and box[0][1] < box[1][1])
+        ):
+            raise ScenarioError(
+                f"{key} must be [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax, "
+                f"got {_show(box)}"
+            )
+    tr = live.tracker
+    if tr.rear_diameter <= tr.front_diameter:
+        raise ScenarioError(
+            "live.tracker.rear_diameter must be > live.tracker.front_diameter (rear and front "
+            f"marks are told apart by size), got {_show(tr.rear_diameter)} and "
+            f"{_show(tr.front_diameter)}"
+        )
+    l = s.robots.offset_distance
+    if (tr.rear_diameter + tr.front_diameter) / 2 >= l:
+        raise ScenarioError(
+            "live.tracker: the marks overlap; (rear_diameter + front_diameter) / 2 must be < "
+            f"robots.offset_distance ({_show(l)}), got "
+            f"{_show((tr.rear_diameter + tr.front_diameter) / 2)}"
+        )
+    arena = live.safety.arena
+    if arena is not None:
+        (x0, y0), (x1, y1) = arena
+        for i, row in enumerate(s.initial_states().tolist()):
+            if not (x0 <= row[0] <= x1 and y0 <= row[1] <= y1):
+                raise ScenarioError(
+                    f"robots.initial[{i}] starts outside live.safety.arena {_show(arena)}, got "
+                    f"{_show(row[:2])}"
+                )
+    camera = live.camera
+    if camera.source in ("folder", "genicam") and not isinstance(camera.device, str):
+        what = "a folder of images" if camera.source == "folder" else "a GenTL producer (.cti)"
+        raise ScenarioError(
+            f"live.camera.device must be {what} for source '{camera.source}', got "
+            f"{_show(camera.device)}"
+        )
+    for i, f in enumerate(live.emulate.faults):
+        where = f"live.emulate.faults[{i}]"
+        if f.robot > n:
+            raise ScenarioError(
+                f"{where}.robot must be <= {n} (the number of robots), got {f.robot}"
+            )
+        if f.until is not None and f.type == "unplug":
+            raise ScenarioError(
+                f"{where}.until applies to type 'hide' (an unplugged link stays unplugged), got "
+                f"{_show(f.until)}"
+            )
+        if f.until is not None and f.until <= f.at:
+            raise ScenarioError(f"{where}.until must be > at ({_show(f.at)}), got {_show(f.until)}")
+
+
+class _CalibrationFile(_Spec):
+    calibration: CalibrationSpec
+
+
+def load_calibration(source: str | FilePath) -> CalibrationSpec:
+    """Read and validate a calibration file (``image_points``, ``world_points``, optional
+    ``camera_matrix``, ``distortion``, ``resolution``).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file, the field, the rule and the bad value.
+    """
+    path = FilePath(source)
+    if not path.is_file():
+        raise ScenarioError(
+            f"calibration file '{source}' not found (formtrack calibrate makes one)"
+        )
+    data = read_yaml(path, str(source))
+    if not isinstance(data, Mapping):
+        raise ScenarioError(
+            f"{source}: a calibration file must be a mapping with keys image_points, "
+            f"world_points; got {_kind(data)}"
+        )
+    try:
+        spec = _CalibrationFile.model_validate({"calibration": dict(data)}).calibration
+    except ValidationError as exc:
+        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")  # typos first
+        raise ScenarioError(f"{source}: {_describe(errs[0])}") from None
+    try:
+        _check_calibration(spec)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    return spec
+
+
+def _check_calibration(c: CalibrationSpec) -> None:
+    if len(c.image_points) != len(c.world_points):
+        raise ScenarioError(
+            f"calibration.image_points has {len(c.image_points)} entries but "
+            f"calibration.world_points has {len(c.world_points)}; they must match"
+        )
+    for key in ("world_points", "image_points"):
+        pts = np.asarray(getattr(c, key), dtype=np.float64)
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
+            raise ScenarioError(
+                f"calibration.{key} must not all lie on one line (a homography needs 4 points "
+                f"in general position), got {_show(getattr(c, key))}"
+            )
+    if c.distortion is not None and c.camera_matrix is None:
+        raise ScenarioError(
+            "calibration.distortion needs calibration.camera_matrix (the distortion model is "
+            "in its pixel units)"
+        )
+    if c.resolution is not None and len(c.resolution) != 2:
+        raise ScenarioError(
+            f"calibration.resolution must be [width, height] in pixels, got {_show(c.resolution)}"
+        )
+
+
 # ---------------------------------------------------------------------------- messages
 
 
@@ -521,7 +885,7 @@ def _describe(err: Mapping[str, Any]) -> str:
     where = _dotted(loc)
     if kind == "extra_forbidden":
         parent = _dotted(loc[:-1])
-        model = _SECTIONS.get(section or parent)
+        model = _SECTIONS.get(parent) if parent in _SECTIONS else _SECTIONS.get(section or parent)
         key = str(loc[-1])
         hint = ""
         if model is not None:

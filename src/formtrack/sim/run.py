@@ -1,4 +1,13 @@
-"""The front door of the engines: a validated scenario in, a trajectory record out."""
+"""The front door of the engines: a validated scenario in, a trajectory record out.
+
+``simulation.engine`` picks the sampled-data implementation: ``reference`` is
+:func:`formtrack.sim.sampled.simulate_sampled` (every sensing and safety feature), ``compiled``
+the numba engine of :mod:`formtrack.sim.compiled` (ideal or quantised sensing, no avoidance;
+needs the ``fast`` extra), and ``auto`` (the default) takes the compiled engine when the
+scenario is within its scope, numba is installed and the fleet has at least
+:data:`COMPILED_MIN_ROBOTS` robots (below that the reference engine finishes before the compiled
+kernels would load).
+"""
 
 from __future__ import annotations
 
@@ -9,12 +18,16 @@ from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.models import PointModel
 from formtrack.scenario import Scenario
+from formtrack.sim import compiled
 from formtrack.sim.continuous import choose_solver, simulate_continuous
 from formtrack.sim.exact import simulate_exact
 from formtrack.sim.sampled import Avoidance, simulate_sampled
 
 Progress = Callable[[float], None]
 Engine = Callable[[Scenario, Progress | None], Trajectory]
+
+#: ``engine: auto`` runs fleets of at least this many robots on the compiled engine.
+COMPILED_MIN_ROBOTS = 64
 
 
 def _continuous(s: Scenario, progress: Progress | None) -> Trajectory:
@@ -71,12 +84,44 @@ def _sampled(s: Scenario, progress: Progress | None) -> Trajectory:
     )
 
 
-#: Engines by ``simulation.mode``.
-ENGINES: dict[str, Engine] = {"continuous": _continuous, "sampled": _sampled}
+def _compiled(s: Scenario, progress: Progress | None) -> Trajectory:
+    result = compiled.simulate_scenarios([s], record=True, progress=progress)
+    return compiled.member_trajectory(result, 0, s.build_path(), s.build_model())
+
+
+#: Engines by name: ``simulation.mode`` continuous, and the two sampled-data engines.
+ENGINES: dict[str, Engine] = {
+    "continuous": _continuous,
+    "sampled": _sampled,
+    "compiled": _compiled,
+}
+
+
+def choose_engine(scenario: Scenario, batch: int = 1) -> str:
+    """The key of :data:`ENGINES` that runs ``scenario`` (``batch`` variants of it at once).
+
+    Raises
+    ------
+    FormtrackError
+        ``simulation.engine: compiled`` without numba installed (a one-line hint).
+    """
+    sim = scenario.simulation
+    if sim.mode == "continuous":
+        return "continuous"
+    if sim.engine == "reference":
+        return "sampled"
+    if sim.engine == "compiled":
+        if not compiled.available():
+            raise FormtrackError(compiled.NUMBA_HINT)
+        return "compiled"
+    big = scenario.n_robots * batch >= COMPILED_MIN_ROBOTS
+    if big and compiled.scenario_limits(scenario) is None and compiled.available():
+        return "compiled"
+    return "sampled"
 
 
 def simulate(scenario: Scenario, progress: Progress | None = None) -> Trajectory:
-    """Run ``scenario`` on the engine its ``simulation.mode`` names.
+    """Run ``scenario`` on the engine :func:`choose_engine` picks.
 
     Parameters
     ----------
@@ -88,5 +133,5 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> Trajectory
     Trajectory
         With ``metadata["scenario"]`` set to the scenario's name.
     """
-    traj = ENGINES[scenario.simulation.mode](scenario, progress)
+    traj = ENGINES[choose_engine(scenario)](scenario, progress)
     return replace(traj, metadata={**traj.metadata, "scenario": scenario.name})

@@ -1,0 +1,277 @@
+"""The live commands of ``formtrack``: ``live``, ``track`` and ``calibrate``.
+
+``cli.build_parser`` calls :func:`add_live_parsers`. Heavy imports (OpenCV, pyserial, the
+runtime) happen inside the commands; every user error ends as one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any, NoReturn
+
+from formtrack.errors import FormtrackError
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be X,Y in metres, got {text!r}") from None
+    return x, y
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _new_folder(out: Path | None, name: str) -> Path:
+    if out is None:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"live-{name}-{stamp}"
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise FormtrackError(
+            f"--out {out}: exists and is not an empty folder; a live log is never overwritten"
+        )
+    return out
+
+
+def write_live_run(result: Any) -> dict[str, Any]:
+    """Write a live run's ``trajectory.csv`` and ``metrics.json`` (the simulator's format plus
+    ``timing`` and ``stop_reason``) into its folder; return the metrics.
+
+    Parameters
+    ----------
+    result : a :class:`formtrack.runtime.loop.LiveResult`
+    """
+    from formtrack.metrics import compute_metrics
+    from formtrack.records import METRICS_FILE, TRAJECTORY_FILE, write_json, write_trajectory_csv
+
+    traj = result.trajectory
+    metrics: dict[str, Any] = {}
+    if traj is not None and traj.t.shape[0] > 1:
+        metrics = compute_metrics(traj).to_dict()
+        metrics["dropped_frames"] = result.timing["dropped_frames"]
+    if traj is not None:
+        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)
+    metrics |= {
+        **result.metadata,
+        "law": None if traj is None else traj.metadata.get("law"),
+        "engine": "live",
+        "stop_reason": result.stop_reason,
+        "timing": result.timing,
+    }
+    write_json(metrics, result.folder / METRICS_FILE)
+    return metrics
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    from formtrack.preflight import preflight
+    from formtrack.runtime.loop import StopRequest, run_live, stop_on_signals
+    from formtrack.runtime.rig import controller_config, emulated_rig, hardware_rig, loop_settings
+    from formtrack.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    duration = args.duration if args.duration is not None else scenario.simulation.t_final
+    settings = loop_settings(scenario, duration)
+    report = preflight(scenario, duration)
+    for issue in report.issues:
+        print(f"pre-flight: {issue}")
+    if not args.force:
+        report.raise_for_issues()
+    folder = _new_folder(args.out, scenario.name or "run")
+    base = Path(args.scenario).resolve().parent if Path(args.scenario).is_file() else None
+    rig = (
+        emulated_rig(scenario, folder, extent=report.extent)
+        if args.emulate
+        else hardware_rig(scenario, base)
+    )
+    (folder / "scenario.yaml").write_text(scenario.to_yaml(), encoding="utf-8")
+    stop = StopRequest()
+    meta = {"scenario": scenario.name, "mode": "emulated" if args.emulate else "hardware"}
+    try:
+        with stop_on_signals(stop):
+            result = run_live(
+                controller_config(scenario),
+                rig.source,
+                rig.link,
+                folder,
+                settings,
+                stop=stop,
+                truth=rig.truth if args.emulate else None,
+                metadata=meta,
+            )
+    finally:
+        rig.close()
+    metrics = write_live_run(result)
+    if not args.quiet:
+        print(_summary(metrics, folder))
+    if result.error is not None:
+        raise result.error
+    return 130 if result.stop_reason.startswith(("interrupted", "terminated")) else 0
+
+
+def _summary(metrics: dict[str, Any], folder: Path) -> str:
+    timing = metrics["timing"]
+
+    def ms(key: str) -> str:
+        v = timing.get(key)
+        return "-" if v is None else f"{v:.3f} ms"
+
+    rows = [
+        ("stop_reason", str(metrics["stop_reason"])),
+        ("frames", f"{timing['frames']} ({timing['dropped_frames']} dropped)"),
+        ("latency p50 / p99", f"{ms('latency_ms_p50')} / {ms('latency_ms_p99')}"),
+        ("deadline_misses", str(timing["deadline_misses"])),
+        ("e_tilde", f"{metrics['e_tilde']:.6g}" if "e_tilde" in metrics else "-"),
+        (
+            "final_error_norm",
+            f"{metrics['final_error_norm']:.6g}" if "final_error_norm" in metrics else "-",
+        ),
+        ("wrote", str(folder)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from formtrack.runtime.calibration import Calibration
+    from formtrack.runtime.camera import open_camera
+    from formtrack.runtime.offline import track_recording
+    from formtrack.runtime.rig import tracker_params
+    from formtrack.runtime.tracker import Tracker, TrackerParams
+
+    calibration = Calibration.load(args.calib)
+    initial = None
+    if args.scenario is not None:
+        from formtrack.scenario import load_scenario
+
+        scenario = load_scenario(args.scenario)
+        if scenario.n_robots != args.robots:
+            raise FormtrackError(
+                f"--robots {args.robots} but the scenario has {scenario.n_robots} robots"
+            )
+        params = tracker_params(scenario)
+        initial = scenario.initial_states()
+    else:
+        params = TrackerParams(offset=args.offset, threshold=args.threshold)
+    source = Path(args.source)
+    if source.is_dir():
+        camera = open_camera("folder", str(source), fps=args.fps)
+    elif args.source.isdigit():
+        camera = open_camera("opencv", int(args.source), fps=args.fps)
+    else:
+        if not source.exists():
+            raise FormtrackError(f"{args.source}: no such video file or image folder")
+        camera = open_camera("opencv", args.source, fps=args.fps)
+    out = _new_folder(args.out, "track") if args.out is not None else Path(".")
+    summary = track_recording(
+        camera, Tracker(calibration, params, args.robots), out, initial, args.max_frames
+    )
+    if not args.quiet:
+        seen = "  ".join(f"R{i + 1} {f:.0%}" for i, f in enumerate(summary.seen_fraction))
+        print(f"tracked {summary.frames} frames; seen {seen}; wrote {summary.path}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from formtrack.runtime.calibration import _cv2
+    from formtrack.runtime.offline import calibrate_image
+
+    cv2 = _cv2()
+    image = cv2.imread(str(args.image), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise FormtrackError(f"{args.image}: not a readable image")
+    calibration, pixels, residuals = calibrate_image(image, args.world, args.threshold)
+    data = calibration.to_dict(pixels, args.world)
+    if args.out.exists() and not args.force:
+        raise FormtrackError(f"--out {args.out}: exists; pass --force to replace it")
+    args.out.write_text(
+        "# formtrack calibrate: floor marks matched to world points\n"
+        f"# residuals (m): {', '.join(f'{r:.4f}' for r in residuals)}\n"
+        + yaml.safe_dump(data, sort_keys=False, default_flow_style=None),
+        encoding="utf-8",
+    )
+    if not args.quiet:
+        print(
+            f"matched {len(pixels)} marks; largest residual {residuals.max() * 1000:.2f} mm; "
+            f"wrote {args.out}"
+        )
+    return 0
+
+
+def add_live_parsers(sub: Any) -> None:
+    """Add ``live``, ``track`` and ``calibrate`` to the ``formtrack`` sub-parsers."""
+    lv = sub.add_parser("live", help="run a scenario on robots (or --emulate them) in real time")
+    lv.add_argument("scenario", help="scenario YAML file (with a live: section) or preset name")
+    lv.add_argument(
+        "--emulate",
+        action="store_true",
+        help="emulated Creates on pseudo-terminals and a synthetic camera (no hardware)",
+    )
+    lv.add_argument("--duration", type=_positive, default=None, help="seconds (default t_final)")
+    lv.add_argument("--out", type=Path, default=None, help="run folder (default runs/live-...)")
+    lv.add_argument("--force", action="store_true", help="start despite pre-flight issues")
+    lv.add_argument("--quiet", action="store_true")
+    lv.set_defaults(func=_cmd_live)
+
+    tr = sub.add_parser("track", help="track a recording offline into poses.csv")
+    tr.add_argument("source", help="video file, image folder, or camera index")
+    tr.add_argument("--calib", type=Path, required=True, help="calibration YAML file")
+    tr.add_argument("--robots", type=int, required=True, help="number of robots")
+    tr.add_argument("--out", type=Path, default=None, help="output folder for poses.csv")
+    tr.add_argument("--scenario", default=None, help="initial identities and marks from it")
+    tr.add_argument("--fps", type=_positive, default=None, help="frame rate if not in the file")
+    tr.add_argument("--offset", type=_positive, default=0.15, help="rear-to-front mark distance")
+    tr.add_argument("--threshold", type=int, default=100, help="grey level of the marks")
+    tr.add_argument("--max-frames", type=int, default=None)
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_cmd_track)
+
+    ca = sub.add_parser("calibrate", help="make a calibration file from an image of floor marks")
+    ca.add_argument("image", type=Path, help="image of white marks at known floor points")
+    ca.add_argument(
+        "--world", type=_point, nargs="+", required=True, metavar="X,Y", help="the marks (m)"
+    )
+    ca.add_argument("--out", type=Path, default=Path("calibration.yaml"))
+    ca.add_argument("--threshold", type=int, default=100)
+    ca.add_argument("--force", action="store_true", help="replace an existing --out")
+    ca.add_argument("--quiet", action="store_true")
+    ca.set_defaults(func=_cmd_calibrate)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (as ``formtrack``'s own parser)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m formtrack.cli_live live|track|calibrate ...``: the live commands alone."""
+    parser = _Parser(prog="formtrack", description="formtrack's live commands")
+    add_live_parsers(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except FormtrackError as exc:
+        print(f"formtrack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formtrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,22 @@
+"""The real-time experimental platform of Section 6: camera, tracker, robot links, live loop.
+
+Hardware sits behind small interfaces (:mod:`formtrack.runtime.interfaces`), each with a fake:
+
+* pose sources: ``PoseSource.read() -> (t, poses)``, poses ``(n, 3)`` with NaN rows for
+  robots the camera did not see. A :class:`~formtrack.runtime.source.CameraPoseSource` joins
+  a frame source (OpenCV, GenICam, image folder, or the synthetic camera of
+  :mod:`formtrack.runtime.synthetic`) to the mark tracker of :mod:`formtrack.runtime.tracker`;
+* robot links: ``RobotLink.send(wheels)`` and ``stop()``: the iRobot Create Open Interface over
+  serial ports (:mod:`formtrack.runtime.serial_link`, codec in :mod:`formtrack.runtime.oi`)
+  or a pure-software link (:mod:`formtrack.runtime.sim_link`);
+* the hardware-in-the-loop emulator (:mod:`formtrack.runtime.emulator`): Creates speaking the
+  Open Interface on pseudo-terminals, moving in a :class:`~formtrack.runtime.world.World`
+  that the synthetic camera films.
+
+The loop itself (:mod:`formtrack.runtime.loop`) runs the per-frame pipeline of the sampled
+engine (:mod:`formtrack.runtime.controller`) with the same law and filter code.
+
+Nothing here imports :mod:`formtrack.sim` (the pre-flight check that simulates a planned run
+lives in :mod:`formtrack.preflight`). OpenCV and pyserial are the optional ``live`` extra and
+are imported only inside this package.
+"""

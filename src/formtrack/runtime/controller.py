@@ -1,0 +1,163 @@
+"""The live loop's per-frame controller: the sampled-data engine's pipeline, step for step.
+
+For each frame (measured poses at time t) it does what :func:`formtrack.sim.sampled.
+simulate_sampled` does at each sample: the velocity filters
+(:func:`formtrack.estimators.filter_step`, with the time elapsed since the last frame used),
+the law (:func:`formtrack.laws.control`, the one implementation), the reactive avoidance term
+(:func:`formtrack.safety.avoidance`), then the robot model's command (input-output
+linearisation, wheel limit, 1 mm/s quantisation). So a live run with ideal timing reproduces
+a sampled simulation.
+
+What the simulator never meets: a robot the camera missed keeps its last measured pose for
+the others' laws and its last command (the watchdog stops the run if it stays unseen); a
+frame with no robot at all is skipped like a dropped frame. The memory is explicit:
+``state, out = step(config, state, t, poses)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formtrack._types import BoolArray, FloatArray
+from formtrack.estimators import filter_step, initial_filter_state
+from formtrack.formation import Formation
+from formtrack.laws import Law, control
+from formtrack.models import UnicycleModel
+from formtrack.paths import Path
+from formtrack.safety import avoidance
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerConfig:
+    """What the controller runs.
+
+    Parameters
+    ----------
+    formation, path, law : the system
+    model : the unicycles (geometry, wheel limit, quantisation)
+    avoidance_radius, avoidance_gain : the reactive avoidance term (radius 0: off)
+    period : the nominal frame period (s), the filters' first step
+    """
+
+    formation: Formation
+    path: Path
+    law: Law
+    model: UnicycleModel
+    avoidance_radius: float = 0.0
+    avoidance_gain: float = 0.05
+    period: float = 0.008
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerState:
+    """The controller's memory between frames.
+
+    Parameters
+    ----------
+    eta : (e, 2) filter states of the robots whose velocity the law estimates
+    eta_m : (2,) filter state of the path
+    last_t : time of the last frame used (s)
+    poses : (n, 3) last measured poses
+    command : (n, 2) last ``[v, w]`` commands
+    """
+
+    eta: FloatArray
+    eta_m: FloatArray
+    last_t: float
+    poses: FloatArray
+    command: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerOutput:
+    """One frame's result.
+
+    Parameters
+    ----------
+    command : (n, 2) ``[v, w]`` after the wheel limit and quantisation (m/s, rad/s)
+    wheels : (n, 2) wheel rim speeds ``[right, left]`` to send (m/s)
+    u_bar : (n, 2) the law's velocity of the controlled points (m/s)
+    phi : (n, 2) velocity estimates (NaN where none), phi_m : (2,) the path's
+    saturated : (n,) robots whose wheels were scaled to the limit
+    held : (n,) robots whose command was held (not seen in this frame)
+    """
+
+    command: FloatArray
+    wheels: FloatArray
+    u_bar: FloatArray
+    phi: FloatArray
+    phi_m: FloatArray
+    saturated: BoolArray
+    held: BoolArray
+
+
+def initial_state(config: ControllerConfig, t: float, poses: FloatArray) -> ControllerState:
+    """The state before the first frame at time ``t`` with all robots seen at ``poses``."""
+    est = config.law.estimated_robots(config.formation)
+    z = config.model.outputs(poses)
+    return ControllerState(
+        eta=initial_filter_state(z[est], config.law.filter_init),
+        eta_m=initial_filter_state(config.path.jet(t)[0], config.law.filter_init),
+        last_t=t - config.period,
+        poses=np.array(poses, dtype=np.float64),
+        command=np.zeros((poses.shape[0], 2)),
+    )
+
+
+def step(
+    config: ControllerConfig, state: ControllerState, t: float, poses: FloatArray
+) -> tuple[ControllerState, ControllerOutput]:
+    """One frame: measured ``poses (n, 3)`` (NaN rows: not seen) at time ``t`` (s)."""
+    law, formation, model = config.law, config.formation, config.model
+    n = formation.n
+    seen = ~np.isnan(poses[:, 0])
+    if not seen.any():
+        held = np.ones(n, dtype=bool)
+        out = _output(config, state.command, np.zeros((n, 2)), np.full((n, 2), np.nan), held)
+        return state, out
+    measured = np.where(seen[:, None], poses, state.poses)
+    m, dm, _ = config.path.jet(t)
+    z = model.outputs(measured)
+    elapsed = t - state.last_t
+    eta, eta_m = state.eta, state.eta_m
+    phi = np.full((n, 2), np.nan)
+    phi_m = np.full(2, np.nan)
+    if law.approximate:
+        est = law.estimated_robots(formation)
+        tau = float(law.tau) if law.tau is not None else 0.0
+        eta, phi_est = filter_step(eta, z[est], elapsed, tau)
+        eta_m, phi_m = filter_step(eta_m, m, elapsed, tau)
+        phi[est] = phi_est
+    v_path = phi_m if law.approximate else dm
+    v_robots = np.nan_to_num(phi) if law.name == "gamma2" and law.approximate else None
+    u_bar = control(law, formation, z, m, v_path, v_robots)
+    u_bar = u_bar + avoidance(z, config.avoidance_radius, config.avoidance_gain)
+    command, saturated = model.command(measured, u_bar)
+    command = np.where(seen[:, None], command, state.command)
+    new = ControllerState(eta, eta_m, t, measured, command)
+    out = _output(config, command, u_bar, phi, ~seen, phi_m, saturated & seen)
+    return new, out
+
+
+def _output(
+    config: ControllerConfig,
+    command: FloatArray,
+    u_bar: FloatArray,
+    phi: FloatArray,
+    held: BoolArray,
+    phi_m: FloatArray | None = None,
+    saturated: BoolArray | None = None,
+) -> ControllerOutput:
+    model = config.model
+    wheels = model.wheels(command) * model.wheel_radius
+    return ControllerOutput(
+        command=command,
+        wheels=wheels,
+        u_bar=u_bar,
+        phi=phi,
+        phi_m=np.full(2, np.nan) if phi_m is None else phi_m,
+        saturated=np.zeros(command.shape[0], bool) if saturated is None else saturated,
+        held=held,
+    )

@@ -1,0 +1,131 @@
+"""Safety of a live run: the watchdogs, the arena boundary and the collision distance.
+
+* :func:`check_frame` runs on every frame in the loop: a robot unseen for longer than the
+  watchdog timeout, a robot outside the arena, or two robots closer than the minimum
+  distance each give a stop reason;
+* :class:`StallWatchdog` is a thread that stops every robot when the loop itself stops
+  making progress (a camera that hangs, a stuck driver): the one stop that cannot wait for
+  the loop.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from formtrack._types import FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyLimits:
+    """Limits of a live run.
+
+    Parameters
+    ----------
+    watchdog_timeout : longest time a robot may go unseen (s)
+    stall_timeout : longest time the loop may go without a frame (s)
+    arena : (2, 2) ``[[xmin, ymin], [xmax, ymax]]`` (m) that rear marks and controlled points
+        must stay in, or None
+    min_distance : two robots' axle midpoints closer than this stop the run (m; 0: off)
+    """
+
+    watchdog_timeout: float = 0.25
+    stall_timeout: float = 0.25
+    arena: FloatArray | None = None
+    min_distance: float = 0.0
+
+
+def check_frame(
+    limits: SafetyLimits, t: float, poses: FloatArray, last_seen: FloatArray, l: float
+) -> str | None:
+    """The reason to stop at time ``t`` (s), or None.
+
+    Parameters
+    ----------
+    limits : the run's limits
+    t : the frame's time (s)
+    poses : (n, 3) measured poses, NaN rows for robots not seen
+    last_seen : (n,) time each robot was last seen (s)
+    l : offset of the controlled point (m)
+    """
+    unseen = t - last_seen
+    worst = int(np.argmax(unseen))
+    if unseen[worst] > limits.watchdog_timeout:
+        return (
+            f"watchdog: robot {worst + 1} not seen for {unseen[worst]:.3f} s "
+            f"(live.safety.watchdog_timeout {limits.watchdog_timeout:g} s)"
+        )
+    seen = np.flatnonzero(~np.isnan(poses[:, 0]))
+    p = poses[seen]
+    if limits.arena is not None and seen.size:
+        alpha = p[:, :2] + l * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
+        lo, hi = limits.arena
+        for pts in (p[:, :2], alpha):
+            out = np.flatnonzero(np.any((pts < lo) | (pts > hi), axis=1))
+            if out.size:
+                i = out[0]
+                return (
+                    f"arena: robot {seen[i] + 1} at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) left "
+                    f"live.safety.arena [[{lo[0]:g}, {lo[1]:g}], [{hi[0]:g}, {hi[1]:g}]]"
+                )
+    if limits.min_distance > 0 and seen.size > 1:
+        diff = p[:, None, :2] - p[None, :, :2]
+        d = np.hypot(diff[..., 0], diff[..., 1])
+        np.fill_diagonal(d, np.inf)
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[i, j] < limits.min_distance:
+            a, b = sorted((int(seen[i]) + 1, int(seen[j]) + 1))
+            return (
+                f"collision risk: robots {a} and {b} are {d[i, j]:.3f} m apart "
+                f"(live.safety.min_distance {limits.min_distance:g} m)"
+            )
+    return None
+
+
+class StallWatchdog:
+    """A thread that calls ``on_stall(reason)`` once if :meth:`kick` is not called for
+    ``timeout`` seconds (real time; it sleeps, never spins).
+
+    Parameters
+    ----------
+    timeout : seconds without a kick that count as a stall
+    on_stall : called from the watchdog's thread with the reason
+    """
+
+    def __init__(self, timeout: float, on_stall: Callable[[str], None]) -> None:
+        self.timeout = timeout
+        self._on_stall = on_stall
+        self._last = time.monotonic()
+        self._done = threading.Event()
+        self.fired: str | None = None
+        self._thread = threading.Thread(target=self._run, name="stall-watchdog", daemon=True)
+
+    def start(self) -> None:
+        """Start watching (the first kick is now)."""
+        self._last = time.monotonic()
+        self._thread.start()
+
+    def kick(self) -> None:
+        """The loop made progress."""
+        self._last = time.monotonic()
+
+    def close(self) -> None:
+        """Stop watching."""
+        self._done.set()
+        if self._thread.is_alive():
+            self._thread.join(1.0)
+
+    def _run(self) -> None:
+        while not self._done.wait(self.timeout / 4):
+            quiet = time.monotonic() - self._last
+            if quiet > self.timeout:
+                self.fired = (
+                    f"stall: the loop got no frame for {quiet:.3f} s "
+                    f"(live.safety.stall_timeout {self.timeout:g} s)"
+                )
+                self._on_stall(self.fired)
+                return

@@ -1,0 +1,552 @@
+"""The compiled, batched sampled-data engine: many scenarios, or one very large fleet, at once.
+
+:func:`simulate_batch` runs ``B`` variants of one chain (same n, robot model, law and horizon;
+gains, filter constants, offsets, initial states, paths, robot geometry and the sensor grid may
+differ per member) through the numba kernels of :mod:`formtrack.sim.kernels`. Its laws, filters
+and kinematics are the reference engine's (:func:`formtrack.sim.sampled.simulate_sampled`), to
+rounding; what differs is how the work is laid out:
+
+* states live in ``(B, n)`` arrays per coordinate, updated in place, cache block by cache block
+  over tiles of samples (temporal blocking), in parallel over members or over chunks of one
+  long chain (a pipeline; see :mod:`formtrack.sim.kernels`);
+* the metrics (e_tilde, delta_tilde, the steady-state amplitude, ...) are accumulated on the
+  fly, so a run needs no stored trajectory; records are kept only when asked for, on the
+  output grid (``output_every``).
+
+Scope: ideal sensing or a quantising sensor, no noise, latency, dropped frames, communication
+delay or avoidance (those stay with the reference engine), and the paper's open chain.
+
+The smallest inter-robot distance is checked at every sample, as the reference engine does,
+for fleets of up to :data:`BLOCK` robots (pair by pair up to :data:`PAIRS_MAX_N`, else with an
+exact O(n) hashed-grid search); for larger fleets every ``distance_every`` samples (default
+:data:`DEFAULT_DISTANCE_EVERY`) and at the last sample.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from formtrack._types import FloatArray, IntArray, Trajectory
+from formtrack.errors import FormtrackError
+from formtrack.laws import Law
+from formtrack.models import PointModel, RobotModel, UnicycleModel
+from formtrack.paths import Path
+from formtrack.scenario import Scenario
+
+#: Fraction of the horizon after which the steady-state amplitude is measured (the value of
+#: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
+STEADY_STATE_FROM = 0.75
+#: Up to this many robots the distance check at every sample goes pair by pair.
+PAIRS_MAX_N = 16
+#: Samples between distance checks for larger fleets.
+DEFAULT_DISTANCE_EVERY = 1000
+#: Per-robot metrics (amplitude and RMS of every robot) up to this many robots.
+PER_ROBOT_MAX_N = 100_000
+#: Robots per cache block, and samples per tile of the chain pipeline.
+BLOCK = 512
+TILE = 32
+#: A chain this long or longer is split into chunks when the batch alone cannot use the threads.
+PIPELINE_MIN_N = 8 * BLOCK
+#: Upper bound of the per-window work buffers (bytes).
+WINDOW_BYTES = 48 * 2**20
+
+_LAW_CODES = {"gamma1": 0, "gamma2": 1, "none": 2}
+
+NUMBA_HINT = (
+    "the compiled engine needs numba: pip install 'formtrack[fast]' "
+    "(or set simulation.engine to 'reference')"
+)
+
+
+def available() -> bool:
+    """True when numba is importable (the compiled engine can run)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def _kernels() -> Any:
+    try:
+        from formtrack.sim import kernels
+    except ImportError as exc:
+        raise FormtrackError(NUMBA_HINT) from exc
+    return kernels
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """What :func:`simulate_batch` measured, one entry per member.
+
+    Parameters
+    ----------
+    t_final : last sample time (s)
+    n_robots : n
+    e_tilde : (B,) ``(1/t_f) int ||e|| dt`` (trapezoid over every sample), m
+    delta_tilde : (B,) or None, the same for the velocity-estimate errors (approximate only), m/s
+    final_error_norm : (B,) ``||e(t_f)||``, m
+    max_error_norm : (B,) max ``||e||`` over the output rows, m
+    steady_state_amplitude_max : (B,) max over robots of ``max ||e_i||`` for t >= 0.75 t_f, m
+    steady_state_amplitude : (B, n) or None, per robot (None above :data:`PER_ROBOT_MAX_N`)
+    rms_error : (B, n) or None, per robot RMS of ``||e_i||`` over the output rows, m
+    min_inter_robot_distance : (B,) smallest distance between two robots' (x, y), m (NaN when
+        distance checks are off)
+    saturated_steps : (B,) samples in which a wheel limit scaled some robot's command
+    final_states : (B, n, d) states at t_final
+    times : (R,) output times (s) when records were kept, else None
+    states, commands, errors : (R, B, n, d), (R, B, n, 2), (R, B, n, 2) records or None
+    deltas : (R, B, n + 1, 2) records (approximate velocities) or None
+    metadata : engine facts (threads, chunks, block and tile sizes, distance cadence, time)
+    """
+
+    t_final: float
+    n_robots: int
+    e_tilde: FloatArray
+    delta_tilde: FloatArray | None
+    final_error_norm: FloatArray
+    max_error_norm: FloatArray
+    steady_state_amplitude_max: FloatArray
+    steady_state_amplitude: FloatArray | None
+    rms_error: FloatArray | None
+    min_inter_robot_distance: FloatArray
+    saturated_steps: IntArray
+    final_states: FloatArray
+    times: FloatArray | None = None
+    states: FloatArray | None = None
+    commands: FloatArray | None = None
+    errors: FloatArray | None = None
+    deltas: FloatArray | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def batch(self) -> int:
+        """Number of members B."""
+        return int(self.e_tilde.shape[0])
+
+
+def _per_member(value: Any, B: int, what: str) -> list[Any]:
+    items = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else None
+    if items is None:
+        return [value] * B
+    if len(items) != B:
+        raise ValueError(f"{what}: got {len(items)} entries for a batch of {B}")
+    return items
+
+
+def _offsets_array(offsets: npt.ArrayLike, B: int, n: int) -> FloatArray:
+    c = np.asarray(offsets, dtype=np.float64)
+    if c.shape == (2,):
+        return c.reshape(1, 1, 2).copy()
+    if c.shape == (n - 1, 2):
+        c = c[None]
+    if c.ndim != 3 or c.shape[1:] != (n - 1, 2) or c.shape[0] not in (1, B):
+        raise ValueError(
+            f"offsets must be (2,), (n - 1, 2) or (B, n - 1, 2) with n = {n}, B = {B}; "
+            f"got {c.shape}"
+        )
+    out = np.zeros((c.shape[0], n, 2))
+    out[:, : n - 1] = c
+    return out
+
+
+def _check_laws(laws: list[Law]) -> Law:
+    first = laws[0]
+    for lw in laws[1:]:
+        if (lw.name, lw.velocities, lw.filter_init) != (
+            first.name,
+            first.velocities,
+            first.filter_init,
+        ):
+            raise ValueError(
+                "a batch shares the law, its velocities and filter_init; got "
+                f"{first.label} and {lw.label}"
+            )
+    return first
+
+
+def _check_models(models: list[RobotModel]) -> RobotModel:
+    first = models[0]
+    for md in models[1:]:
+        same = type(md) is type(first)
+        if same and isinstance(md, UnicycleModel) and isinstance(first, UnicycleModel):
+            same = (md.max_wheel_speed is None) == (first.max_wheel_speed is None) and (
+                md.quantize == first.quantize
+            )
+        if not same:
+            raise ValueError("a batch shares the robot model kind and its actuator options")
+    return first
+
+
+def late_row_index(steps: int, output_every: int, dt: float) -> int:
+    """First sample index on the output grid with t >= 0.75 t_f, as :mod:`formtrack.metrics`."""
+    rows = np.arange(0, steps + 1, output_every)
+    t = rows.astype(np.float64) * dt
+    t_f = float(t[-1] - t[0])
+    late = np.flatnonzero(t >= t[0] + STEADY_STATE_FROM * t_f)
+    return int(rows[late[0]])
+
+
+def simulate_batch(
+    offsets: npt.ArrayLike,
+    paths: Path | Sequence[Path],
+    laws: Law | Sequence[Law],
+    initial: npt.ArrayLike,
+    t_final: float,
+    dt: float,
+    models: RobotModel | Sequence[RobotModel] | None = None,
+    quantization: float | Sequence[float] = 0.0,
+    output_every: int = 1,
+    record: bool = False,
+    per_robot: bool | None = None,
+    distance_every: int | None = None,
+    threads: int | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> BatchResult:
+    """Run B variants of one chain with the compiled sampled-data engine.
+
+    Parameters
+    ----------
+    offsets : (2,), (n - 1, 2) or (B, n - 1, 2)
+        c_21, c_32, ...: the position of R_i relative to R_(i+1) (m); one pair is used for every
+        link.
+    paths : a :class:`~formtrack.paths.Path`, or one per member
+    laws : a :class:`~formtrack.laws.Law`, or one per member (same name, velocities and
+        filter_init; gains and tau may differ)
+    initial : (n, d) or (B, n, d) initial states: positions, or ``[x, y, theta]`` (unicycles)
+    t_final, dt : horizon and sampling period (s); ``t_final`` a whole number of periods
+    models : robot model (default point robots), or one per member (same kind and actuator
+        options; geometry and limits may differ)
+    quantization : the sensor's position grid (m, 0 = ideal), or one per member
+    output_every : output grid in samples (records and the metrics taken on rows)
+    record : keep states, commands, errors and deltas on the output grid
+    per_robot : keep per-robot amplitude and RMS (default: up to :data:`PER_ROBOT_MAX_N` robots)
+    distance_every : samples between distance checks (default: every sample up to
+        :data:`BLOCK` robots, else :data:`DEFAULT_DISTANCE_EVERY`); 0 turns them off
+    threads : numba threads (default: numba's, i.e. the cores)
+    progress : called with the simulated time after each window
+
+    Returns
+    -------
+    BatchResult
+    """
+    kern = _kernels()
+    import numba
+
+    x0 = np.asarray(initial, dtype=np.float64)
+    if x0.ndim == 2:
+        x0 = x0[None]
+    if x0.ndim != 3:
+        raise ValueError(f"initial must be (n, d) or (B, n, d), got shape {x0.shape}")
+    B, n, d = x0.shape
+    law_list = _per_member(laws, B, "laws")
+    law = _check_laws(law_list)
+    model_list = _per_member(PointModel() if models is None else models, B, "models")
+    model = _check_models(model_list)
+    unicycle = isinstance(model, UnicycleModel)
+    if d != (3 if unicycle else 2):
+        raise ValueError(f"initial states must have {3 if unicycle else 2} columns, got {d}")
+    path_list = _per_member(paths, B, "paths")
+    quant = np.asarray(_per_member(quantization, B, "quantization"), dtype=np.float64)
+    steps = round(t_final / dt)
+    oe = int(output_every)
+    if oe < 1 or steps % oe:
+        raise ValueError(f"output_every must divide the {steps} samples, got {output_every}")
+    per_robot = n <= PER_ROBOT_MAX_N if per_robot is None else per_robot
+    dist_every = distance_every
+    if dist_every is None:
+        dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
+    approx = law.approximate
+    g2approx = law.name == "gamma2" and approx
+
+    previous_threads = numba.get_num_threads()
+    most = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 (untyped config)
+    nthreads = previous_threads if threads is None else max(1, min(int(threads), most))
+    P = 1
+    if nthreads > B and n >= PIPELINE_MIN_N:
+        P = nthreads
+    # Distances inside the kernel at every sample when a member is one cache block.
+    pairs = 0
+    if P == 1 and n <= BLOCK and dist_every == 1:
+        pairs = 1 if n <= PAIRS_MAX_N else 2
+
+    OFF = _offsets_array(offsets, B, n)
+    PAR = np.zeros((B, 9))
+    for b, (lw, md) in enumerate(zip(law_list, model_list, strict=True)):
+        PAR[b, 0], PAR[b, 1] = lw.k, lw.km
+        PAR[b, 2] = float(lw.tau) if approx and lw.tau is not None else 0.0
+        if isinstance(md, UnicycleModel):
+            PAR[b, 3], PAR[b, 4], PAR[b, 5] = md.l, md.wheel_radius, md.axle_length
+            PAR[b, 6] = np.inf if md.max_wheel_speed is None else md.max_wheel_speed
+            PAR[b, 8] = 1e-3  # models.quantize_wheels: the Create's 1 mm/s
+    PAR[:, 7] = quant
+    sat_on = isinstance(model, UnicycleModel) and model.max_wheel_speed is not None
+    wq_on = isinstance(model, UnicycleModel) and model.quantize
+    FL = np.array(
+        [
+            int(unicycle),
+            _LAW_CODES[law.name],
+            int(approx),
+            int(law.filter_init == "measured"),
+            int(sat_on),
+            int(wq_on),
+            int(bool(np.any(quant > 0))),
+            int(sat_on or wq_on),
+            int(record),
+            pairs,
+            int(per_robot),
+        ],
+        dtype=np.int64,
+    )
+    if FL[6] and not np.all(quant > 0):
+        raise ValueError("quantization must be > 0 for every member or for none")
+
+    X = np.ascontiguousarray(x0[..., 0])
+    Y = np.ascontiguousarray(x0[..., 1])
+    TH = np.ascontiguousarray(x0[..., 2]) if unicycle else np.zeros((1, 1))
+    EX = np.zeros((B, n)) if g2approx else np.zeros((1, 1))
+    EY = np.zeros((B, n)) if g2approx else np.zeros((1, 1))
+    U = B * P
+    EM = np.zeros((U, 2))
+    AMP = np.zeros((B, n)) if per_robot else np.zeros((1, 1))
+    RMS = np.zeros((B, n)) if per_robot else np.zeros((1, 1))
+    AMAX = np.zeros(U)
+    MIND = np.full(B, np.inf)
+    ACC = np.zeros((B, 9))
+
+    rows_total = steps // oe + 1
+    if record:
+        RS = np.full((rows_total, B, n, d), np.nan)
+        RC = np.full((rows_total, B, n, 2), np.nan)
+        RE = np.full((rows_total, B, n, 2), np.nan)
+        RD = np.full((rows_total, B, n + 1, 2), np.nan) if approx else np.zeros((1, 1, 1, 1))
+    else:
+        RS = RC = RE = RD = np.zeros((1, 1, 1, 1))
+
+    # Windows: bounded work buffers, and distance checks on their edges.
+    distinct: dict[int, int] = {}
+    member_path = np.empty(B, dtype=np.int64)
+    for b, p in enumerate(path_list):
+        member_path[b] = distinct.setdefault(id(p), len(distinct))
+    Bp = 1 if len(distinct) == 1 else B
+    per_sample = 4 * Bp + (3 * U if P > 1 else 0)  # path rows, and chunk sums of a pipeline
+    W = max(1, min(steps + 1, WINDOW_BYTES // (8 * per_sample)))
+    if dist_every > 0 and not pairs:
+        W = min(W, dist_every)
+    # Pipeline tiles: short enough that filling and draining the pipeline costs little.
+    T = max(4, min(TILE, -(-W // (8 * P)))) if P > 1 else W
+    HIST = np.zeros((U, 2, T, 8))
+    late = late_row_index(steps, oe, dt)
+    SZ = np.array([n, P, T, BLOCK, 0, 0, steps, oe, late, 0], dtype=np.int64)
+
+    start = time.perf_counter()
+    numba.set_num_threads(nthreads)
+    try:
+        k0 = 0
+        while k0 <= steps:
+            Wk = min(W, steps + 1 - k0)
+            if dist_every > 0 and not pairs and k0 % dist_every == 0:
+                kern.min_distance_batch(X, Y, MIND)
+            t = np.arange(k0, k0 + Wk) * dt
+            M = np.empty((Bp, Wk, 2))
+            DM = np.empty((Bp, Wk, 2))
+            if Bp == 1:
+                M[0], DM[0], _ = path_list[0].jet(t)
+            else:
+                done: dict[int, int] = {}
+                for b, p in enumerate(path_list):
+                    if member_path[b] in done:
+                        src = done[member_path[b]]
+                        M[b], DM[b] = M[src], DM[src]
+                    else:
+                        M[b], DM[b], _ = p.jet(t)
+                        done[member_path[b]] = b
+            SZ[4], SZ[5] = k0, Wk
+            wb = Wk if P > 1 else 1
+            E2P = np.zeros((U, wb))
+            D2P = np.zeros((U, wb))
+            SATP = np.zeros((U, wb), dtype=np.int64)
+            kern.advance(
+                X, Y, TH, EX, EY, EM, OFF, M, DM, PAR, FL, SZ, float(dt),
+                E2P, D2P, SATP, AMP, RMS, AMAX, MIND, RS, RC, RE, RD, HIST, ACC,
+            )  # fmt: skip
+            if P > 1:
+                kern.combine(E2P, D2P, SATP, P, k0, steps, oe, float(dt), ACC)
+            k0 += Wk
+            if progress is not None:
+                progress(min(k0, steps) * dt)
+        if dist_every > 0 and not pairs and steps % dist_every != 0:
+            kern.min_distance_batch(X, Y, MIND)
+    finally:
+        numba.set_num_threads(previous_threads)
+    elapsed = time.perf_counter() - start
+
+    t_rows = np.arange(0, steps + 1, oe).astype(np.float64) * dt
+    t_f = float(t_rows[-1] - t_rows[0])
+    if n < 2:
+        MIND[:] = np.inf
+    elif dist_every == 0:
+        MIND[:] = np.nan
+    final = np.stack([X, Y, TH] if unicycle else [X, Y], axis=-1)
+    return BatchResult(
+        t_final=float(t_rows[-1]),
+        n_robots=n,
+        e_tilde=ACC[:, 0] / t_f,
+        delta_tilde=ACC[:, 2] / t_f if approx else None,
+        final_error_norm=ACC[:, 5].copy(),
+        max_error_norm=ACC[:, 4].copy(),
+        steady_state_amplitude_max=AMAX.reshape(B, P).max(axis=1),
+        steady_state_amplitude=AMP if per_robot else None,
+        rms_error=np.sqrt(RMS / t_f) if per_robot else None,
+        min_inter_robot_distance=MIND,
+        saturated_steps=ACC[:, 6].astype(np.int64),
+        final_states=final,
+        times=t_rows if record else None,
+        states=RS if record else None,
+        commands=RC if record else None,
+        errors=RE if record else None,
+        deltas=RD if record and approx else None,
+        metadata={
+            "engine": "compiled",
+            "law": law.label,
+            "dt": float(dt),
+            "threads": nthreads,
+            "chunks_per_member": P,
+            "block": BLOCK,
+            "tile": T,
+            "window": W,
+            "min_distance_every": dist_every,
+            "engine_seconds": elapsed,
+        },
+    )
+
+
+def member_trajectory(
+    result: BatchResult, b: int, path: Path, model: RobotModel, *, delta_nan: bool = True
+) -> Trajectory:
+    """Member ``b`` of a recorded batch as the reference engine's :class:`Trajectory`."""
+    if result.times is None or result.states is None or result.commands is None:
+        raise ValueError("member_trajectory needs a batch run with record=True")
+    if result.errors is None:
+        raise ValueError("member_trajectory needs recorded errors")
+    t = result.times
+    m, dm, _ = path.jet(t)
+    states = result.states[:, b]
+    commands = result.commands[:, b]
+    integrals = {"e_norm": float(result.e_tilde[b] * (t[-1] - t[0]))}
+    deltas = None
+    if result.delta_tilde is not None and result.deltas is not None:
+        integrals["delta_norm"] = float(result.delta_tilde[b] * (t[-1] - t[0]))
+        deltas = result.deltas[:, b]
+    extras: dict[str, FloatArray] = {}
+    if isinstance(model, UnicycleModel):
+        extras["wheels"] = model.wheels(commands)
+    dist = float(result.min_inter_robot_distance[b])
+    return Trajectory(
+        t=t,
+        reference=m,
+        reference_velocity=dm,
+        states=states,
+        outputs=model.outputs(states),
+        commands=commands,
+        errors=result.errors[:, b],
+        deltas=deltas,
+        integrals=integrals,
+        extras=extras,
+        metadata={
+            **result.metadata,
+            "min_inter_robot_distance": dist,
+            "saturated_steps": int(result.saturated_steps[b]),
+            "dropped_frames": 0,
+            "integration": "trapezoid over every sample",
+        },
+    )
+
+
+def scenario_limits(s: Scenario) -> str | None:
+    """Why the compiled engine cannot run scenario ``s``, or None when it can."""
+    if s.simulation.mode != "sampled":
+        return f"simulation.mode is '{s.simulation.mode}' (the compiled engine is sampled-data)"
+    for key in ("noise_std", "heading_noise_std", "latency_steps", "drop_rate", "comm_delay_steps"):
+        if getattr(s.sensing, key) != 0:
+            return f"sensing.{key} is not 0 (the compiled engine senses ideally or quantised)"
+    if s.safety.avoidance_radius != 0:
+        return "safety.avoidance_radius is not 0 (the compiled engine has no avoidance)"
+    return None
+
+
+def batch_key(s: Scenario) -> tuple[Any, ...]:
+    """Scenarios with equal keys can share one :func:`simulate_batch` call."""
+    model = s.build_model()
+    actuators = (
+        (model.max_wheel_speed is None, model.quantize) if isinstance(model, UnicycleModel) else ()
+    )
+    c, sim = s.control, s.simulation
+    return (
+        type(model).__name__,
+        actuators,
+        c.law,
+        c.velocities,
+        c.filter_init,
+        s.n_robots,
+        round(sim.t_final / sim.dt),
+        sim.dt,
+        round(s.output_dt / sim.dt),
+        s.sensing.quantization > 0,
+    )
+
+
+def simulate_scenarios(
+    scenarios: Sequence[Scenario],
+    *,
+    record: bool = False,
+    per_robot: bool | None = None,
+    threads: int | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> BatchResult:
+    """Run scenarios that share a :func:`batch_key` as one batch.
+
+    Raises
+    ------
+    FormtrackError
+        When a scenario is outside the compiled engine's scope, or the keys differ.
+    """
+    first = scenarios[0]
+    key = batch_key(first)
+    for s in scenarios:
+        reason = scenario_limits(s)
+        if reason is not None:
+            name = s.name or "scenario"
+            raise FormtrackError(f"{name}: the compiled engine cannot run it: {reason}")
+        if batch_key(s) != key:
+            raise FormtrackError("simulate_scenarios: the scenarios differ in structure")
+    offsets = [s.formation_offsets() for s in scenarios]
+    same = all(o.shape == offsets[0].shape and np.array_equal(o, offsets[0]) for o in offsets)
+    links = (first.n_robots - 1, 2)
+    shared = offsets[0] if same else np.stack([np.broadcast_to(o, links) for o in offsets])
+    initial = [s.initial_states() for s in scenarios]
+    sim = first.simulation
+    return simulate_batch(
+        shared,
+        _shared_paths(scenarios),
+        [s.build_law() for s in scenarios],
+        initial[0][None] if len(initial) == 1 else np.stack(initial),
+        sim.t_final,
+        sim.dt,
+        models=[s.build_model() for s in scenarios],
+        quantization=[s.sensing.quantization for s in scenarios],
+        output_every=round(first.output_dt / sim.dt),
+        record=record,
+        per_robot=per_robot,
+        threads=threads,
+        progress=progress,
+    )
+
+
+def _shared_paths(scenarios: Sequence[Scenario]) -> list[Path]:
+    # One object per distinct path spec, so the engine evaluates each path once per window.
+    built: dict[str, Path] = {}
+    return [built.setdefault(s.path.model_dump_json(), s.build_path()) for s in scenarios]

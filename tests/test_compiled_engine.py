@@ -1,0 +1,219 @@
+"""The compiled engine equals the reference sampled-data engine, to rounding, for every law."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+import formtrack.sim.compiled as C  # noqa: N812
+from formtrack.errors import FormtrackError
+from formtrack.formation import Formation
+from formtrack.laws import Law
+from formtrack.metrics import STEADY_STATE_FROM, compute_metrics
+from formtrack.models import PointModel, RobotModel, UnicycleModel
+from formtrack.paths import Circle, Lemniscate
+from formtrack.scenario import parse_scenario
+from formtrack.sensing import Sensing
+from formtrack.sim import choose_engine, simulate
+from formtrack.sim.kernels import min_distance_member, sincos_array
+from formtrack.sim.sampled import simulate_sampled
+
+RNG = np.random.default_rng(20240611)
+N = 5
+OFFSETS = np.array([[0.5, -0.3], [-0.4, 0.7], [0.9, 0.2], [-0.6, -0.8]])
+Z0 = np.array([[1.9, -2.2], [-1.3, 0.4], [2.6, 1.7], [-0.8, -1.5], [0.35, 2.45]])
+POSES = np.column_stack([Z0, [0.3, -1.2, 2.0, 0.7, -2.9]])
+PATH = Circle(np.array([2.1, -0.7]), 1.3, 0.37, 0.4)
+# Wheel limit low enough to bind, with wheel quantisation (the Create's actuators).
+CREATE = UnicycleModel(0.15, 0.03, 0.25, max_wheel_speed=14.0, quantize=True)
+LAWS = [(name, vel) for name in ("gamma1", "gamma2", "none") for vel in ("exact", "approximate")]
+
+
+def make_law(name: str, vel: str, init: str = "zero") -> Law:
+    tau = 0.3 if vel == "approximate" else None
+    return Law(name, vel, k=1.7, km=0.6, tau=tau, filter_init=init)  # type: ignore[arg-type]
+
+
+def assert_same(ref: Any, got: Any, tol: float) -> None:
+    np.testing.assert_allclose(got.states, ref.states, atol=tol, rtol=0)
+    np.testing.assert_allclose(got.commands, ref.commands, atol=tol, rtol=0)
+    np.testing.assert_allclose(got.errors, ref.errors, atol=tol, rtol=0)
+    if ref.deltas is None:
+        assert got.deltas is None
+    else:
+        np.testing.assert_array_equal(np.isnan(got.deltas), np.isnan(ref.deltas))
+        np.testing.assert_allclose(got.deltas, ref.deltas, atol=tol, rtol=0)
+    mr, mc = compute_metrics(ref), compute_metrics(got)
+    for key in ("e_tilde", "final_error_norm", "max_error_norm"):
+        assert getattr(mc, key) == pytest.approx(getattr(mr, key), abs=tol)
+    if mr.delta_tilde is not None:
+        assert mc.delta_tilde == pytest.approx(mr.delta_tilde, abs=tol)
+    np.testing.assert_allclose(mc.steady_state_amplitude, mr.steady_state_amplitude, atol=tol)
+    np.testing.assert_allclose(mc.rms_error, mr.rms_error, atol=tol)
+    assert mc.extra["saturated_steps"] == mr.extra["saturated_steps"]
+    assert mc.extra["min_inter_robot_distance"] == pytest.approx(
+        mr.extra["min_inter_robot_distance"], abs=tol
+    )
+
+
+def run_both(
+    law: Law, model: RobotModel, quant: float, t_final: float = 2.0, dt: float = 0.01, **kw: Any
+) -> tuple[Any, Any, Any]:
+    x0 = POSES if isinstance(model, UnicycleModel) else Z0
+    ref = simulate_sampled(
+        Formation.chain(OFFSETS), PATH, law, x0, t_final, dt, model=model,
+        sensing=Sensing(quantization=quant), output_every=2,
+    )  # fmt: skip
+    res = C.simulate_batch(
+        OFFSETS, PATH, law, x0, t_final, dt, models=model, quantization=quant, output_every=2,
+        record=True, **kw,
+    )  # fmt: skip
+    return ref, C.member_trajectory(res, 0, PATH, model), res
+
+
+@pytest.mark.parametrize("quant", [0.0, 0.003])
+@pytest.mark.parametrize("unicycle", [False, True], ids=["point", "unicycle"])
+@pytest.mark.parametrize(("name", "vel"), LAWS)
+def test_every_law_matches_the_reference_engine(
+    name: str, vel: str, unicycle: bool, quant: float
+) -> None:
+    model: RobotModel = CREATE if unicycle else PointModel()
+    ref, got, res = run_both(make_law(name, vel), model, quant)
+    assert_same(ref, got, 1e-11 if unicycle else 1e-12)
+    if unicycle:
+        assert got.metadata["saturated_steps"] > 0  # the wheel limit was exercised
+    assert res.steady_state_amplitude_max[0] == pytest.approx(
+        max(compute_metrics(ref).steady_state_amplitude), abs=1e-12
+    )
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize(("name", "vel"), LAWS)
+def test_cache_blocks_tiles_and_the_chain_pipeline_match(
+    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, threads: int
+) -> None:
+    # Tiny blocks and tiles so 5 robots span several blocks, 2 chunks and a pipeline.
+    monkeypatch.setattr(C, "BLOCK", 2)
+    monkeypatch.setattr(C, "TILE", 3)
+    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    law = make_law(name, vel, "measured")
+    for model in (PointModel(), CREATE):
+        ref, got, res = run_both(law, model, 0.003, distance_every=1, threads=threads)
+        assert res.metadata["chunks_per_member"] == threads
+        assert_same(ref, got, 1e-11)
+
+
+def test_a_batch_of_different_members_matches_each_reference_run() -> None:
+    B = 4
+    laws = [Law("gamma2", "approximate", k=1.3 + 0.4 * b, km=0.5 + 0.2 * b, tau=0.1 + 0.07 * b)
+            for b in range(B)]  # fmt: skip
+    models = [UnicycleModel(0.1 + 0.03 * b, 0.03 + 0.002 * b, 0.25) for b in range(B)]
+    paths = [Lemniscate(np.array([0.2 * b, -0.1]), 1.1 + 0.2 * b, 0.29) for b in range(B)]
+    offsets = OFFSETS[None] * (1.0 + 0.15 * np.arange(B))[:, None, None]
+    initial = POSES[None] + RNG.normal(0.0, 0.2, (B, N, 3))
+    res = C.simulate_batch(offsets, paths, laws, initial, 2.0, 0.01, models=models, record=True)
+    for b in range(B):
+        ref = simulate_sampled(
+            Formation.chain(offsets[b]), paths[b], laws[b], initial[b], 2.0, 0.01, model=models[b]
+        )
+        assert_same(ref, C.member_trajectory(res, b, paths[b], models[b]), 1e-10)
+
+
+def test_metrics_only_run_equals_the_recorded_run() -> None:
+    law = make_law("gamma1", "approximate")
+    rec = C.simulate_batch(OFFSETS, PATH, law, Z0, 2.0, 0.01, output_every=4, record=True)
+    bare = C.simulate_batch(OFFSETS, PATH, law, Z0, 2.0, 0.01, output_every=4)
+    assert bare.states is None and bare.times is None
+    for key in ("e_tilde", "delta_tilde", "final_error_norm", "steady_state_amplitude_max"):
+        np.testing.assert_array_equal(getattr(bare, key), getattr(rec, key))
+    np.testing.assert_array_equal(bare.final_states, rec.final_states)
+
+
+def test_the_distance_check_at_every_sample_matches_the_reference() -> None:
+    n = 23
+    offsets = RNG.normal(0.0, 0.4, (n - 1, 2))
+    z0 = RNG.normal(0.0, 1.5, (n, 2))
+    law = make_law("gamma1", "exact")
+    ref = simulate_sampled(Formation.chain(offsets), PATH, law, z0, 2.0, 0.01)
+    res = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01)  # n > PAIRS_MAX_N: hashed grid
+    assert res.metadata["min_distance_every"] == 1
+    assert res.min_inter_robot_distance[0] == pytest.approx(
+        ref.metadata["min_inter_robot_distance"], abs=1e-12
+    )
+    sparse = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01, distance_every=7)
+    assert sparse.min_inter_robot_distance[0] >= res.min_inter_robot_distance[0]
+
+
+@pytest.mark.parametrize("layout", ["uniform", "clustered", "line"])
+def test_hashed_grid_minimum_distance_is_exact(layout: str) -> None:
+    n = 3000
+    if layout == "uniform":
+        p = RNG.uniform(-10, 10, (n, 2))
+    elif layout == "clustered":
+        p = np.concatenate([RNG.normal(0, 1e-3, (n // 2, 2)), RNG.uniform(-50, 50, (n // 2, 2))])
+    else:
+        p = np.column_stack([np.arange(n) * 0.7, np.zeros(n)]) + RNG.normal(0, 0.05, (n, 2))
+    d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    assert min_distance_member(p[:, 0].copy(), p[:, 1].copy()) == pytest.approx(d.min(), rel=1e-15)
+
+
+def test_the_vectorised_sincos_is_within_two_ulp() -> None:
+    x = np.concatenate([RNG.uniform(-7, 7, 20000), RNG.uniform(-1e4, 1e4, 20000), [0.0, -0.0]])
+    s, c = np.empty_like(x), np.empty_like(x)
+    sincos_array(x, s, c)
+    assert np.all(np.abs(s - np.sin(x)) <= 2 * np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300)) + 1e-16)
+    assert np.all(np.abs(c - np.cos(x)) <= 2 * np.spacing(np.maximum(np.abs(np.cos(x)), 1e-300)) + 1e-16)
+
+
+def test_steady_state_fraction_is_the_metrics_one() -> None:
+    assert C.STEADY_STATE_FROM == STEADY_STATE_FROM
+
+
+def fleet(n: int, engine: str = "auto", **sim: Any) -> dict[str, Any]:
+    return {
+        "robots": {"count": n, "layout": {"origin": [0.4, -0.3], "spacing": [-0.45, 0.05]}},
+        "formation": {"repeat": [-0.45, 0.05]},
+        "path": {"type": "circle", "center": [0.0, 0.0], "radius": 1.3, "omega": 0.37},
+        "control": {"law": "gamma2", "velocities": "approximate", "k": 1.7, "km": 0.6, "tau": 0.3},
+        "simulation": {"mode": "sampled", "t_final": 1.0, "dt": 0.01, "engine": engine, **sim},
+    }
+
+
+def test_the_front_door_picks_the_engine() -> None:
+    assert choose_engine(parse_scenario(fleet(3))) == "sampled"
+    assert choose_engine(parse_scenario(fleet(3)), batch=100) == "compiled"
+    assert choose_engine(parse_scenario(fleet(80))) == "compiled"
+    assert choose_engine(parse_scenario(fleet(80, "reference"))) == "sampled"
+    assert choose_engine(parse_scenario(fleet(3, "compiled"))) == "compiled"
+    noisy = fleet(80)
+    noisy["sensing"] = {"noise_std": 0.01}
+    assert choose_engine(parse_scenario(noisy)) == "sampled"
+
+
+def test_the_front_door_gives_the_reference_trajectory() -> None:
+    a = simulate(parse_scenario(fleet(70, "compiled", output_dt=0.05)))
+    b = simulate(parse_scenario(fleet(70, "reference", output_dt=0.05)))
+    assert a.metadata["engine"] == "compiled" and b.metadata["engine"] == "sampled"
+    assert_same(b, a, 1e-12)
+
+
+def test_compiled_without_numba_is_a_friendly_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(C, "available", lambda: False)
+    with pytest.raises(FormtrackError, match=r"needs numba: pip install 'formtrack\[fast\]'"):
+        choose_engine(parse_scenario(fleet(3, "compiled")))
+    assert choose_engine(parse_scenario(fleet(80))) == "sampled"
+
+
+def test_batch_inputs_are_checked() -> None:
+    law = make_law("gamma1", "exact")
+    with pytest.raises(ValueError, match=r"offsets must be \(2,\), \(n - 1, 2\) or \(B, n - 1, 2\)"):
+        C.simulate_batch(np.zeros((2, 2)), PATH, law, Z0, 1.0, 0.01)
+    with pytest.raises(ValueError, match="a batch shares the law"):
+        C.simulate_batch(OFFSETS, PATH, [law, make_law("gamma2", "exact")], np.stack([Z0, Z0]), 1.0, 0.01)
+    with pytest.raises(ValueError, match="output_every must divide the 100 samples, got 3"):
+        C.simulate_batch(OFFSETS, PATH, law, Z0, 1.0, 0.01, output_every=3)

@@ -1,0 +1,306 @@
+"""The live loop end to end through the emulator: emulated Creates on real pseudo-terminals,
+the real serial driver, the synthetic camera and the real tracker (no mocks).
+
+* with ideal timing (a virtual clock, commands acting at once, perfect poses through the
+  sampled engine's sensing model) a live run reproduces the sampled-data engine exactly;
+* in real time, an Experiment preset converges like its simulation;
+* a killed run keeps its log up to the last second; an unplugged robot or a hidden one stops
+  every robot, with the reason recorded; SIGTERM stops cleanly.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cv2")
+from formtrack.cli_live import main, write_live_run
+from formtrack.errors import RobotLinkError, SafetyStop
+from formtrack.preflight import planned_scenario
+from formtrack.records import read_trajectory_csv
+from formtrack.runtime.clock import VirtualClock
+from formtrack.runtime.emulator import EmulatedFleet
+from formtrack.runtime.loop import run_live
+from formtrack.runtime.rig import controller_config, emulated_rig, loop_settings
+from formtrack.runtime.serial_link import SerialFleet
+from formtrack.runtime.sim_link import SimulatedLink
+from formtrack.runtime.source import WorldPoseSource
+from formtrack.runtime.world import World
+from formtrack.scenario import Scenario, load_scenario, parse_scenario
+from formtrack.sim import simulate
+
+
+def _link_log(folder: Path) -> dict[int, list[list[str]]]:
+    rows = [r.split(",") for r in (folder / "link.log").read_text().splitlines()[1:]]
+    out: dict[int, list[list[str]]] = {}
+    for r in rows:
+        out.setdefault(int(r[1]), []).append(r)
+    return out
+
+
+def _last_drive(rows: list[list[str]]) -> str:
+    return [r for r in rows if r[3] == "drive_direct"][-1][4]
+
+
+def _with_live(name: str, **live: Any) -> Scenario:
+    data = load_scenario(name).to_dict()
+    data["live"] = live
+    return parse_scenario(data)
+
+
+@pytest.mark.parametrize("name", ["paper-exp1-sampled", "paper-exp3-sampled", "paper-exp4-sampled"])
+@pytest.mark.parametrize("via", ["pty", "software"])
+def test_lockstep_live_run_reproduces_the_sampled_engine(
+    name: str, via: str, tmp_path: Path
+) -> None:
+    s = load_scenario(name)
+    cfg = controller_config(s)
+    clock = VirtualClock()
+    world = World(s.initial_states(), cfg.model.axle_length, clock.now())
+    fleet = None
+    if via == "pty":
+        fleet = EmulatedFleet(world, clock, tmp_path, update_period=0.0)
+        link: Any = SerialFleet.open(fleet.ports, command_interval=0.0, clock=clock)
+        for emulated, port in zip(fleet.robots, link.links, strict=True):
+            clock.add_sync(lambda e=emulated, p=port: e.wait_for(p.bytes_written))
+    else:
+        link = SimulatedLink(world, clock)
+    source = WorldPoseSource(world, clock, 125.0, cfg.model.l, s.build_sensing())
+    try:
+        result = run_live(cfg, source, link, tmp_path, loop_settings(s, 2.0))
+    finally:
+        link.close()
+        if fleet is not None:
+            fleet.close()
+    sim = simulate(planned_scenario(s, 2.0))
+    live = result.trajectory
+    assert live is not None and result.stop_reason == "completed"
+    assert live.t.shape == sim.t.shape == (251,)
+    np.testing.assert_allclose(live.t, sim.t, atol=1e-12)
+    np.testing.assert_allclose(live.states, sim.extras["measured"], atol=1e-12)  # what it saw
+    np.testing.assert_allclose(live.commands, sim.commands, atol=1e-12)  # what it sent
+    np.testing.assert_allclose(world.poses_at(2.0 + 1e-9), sim.states[-1], atol=1e-12)
+    if fleet is not None:
+        robots = _link_log(tmp_path)
+        assert all(_last_drive(rows) == "0 0" for rows in robots.values())
+
+
+def test_emulated_real_time_run_converges_like_the_simulation(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    code = main(
+        [
+            "live",
+            "paper-exp2-sampled",
+            "--emulate",
+            "--duration",
+            "3.5",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    timing = metrics["timing"]
+    assert timing["stop_reason"] == metrics["stop_reason"] == "completed"
+    assert timing["frames"] > 0.8 * 3.5 * 125
+    for key in ("latency_ms_p50", "latency_ms_p99", "deadline_misses", "dropped_frames"):
+        assert key in timing
+    live = read_trajectory_csv(out / "trajectory.csv")
+    sim = simulate(load_scenario("paper-exp2-sampled"))
+    e_live = np.sqrt((live.errors**2).sum(axis=(1, 2)))
+    e_sim = np.interp(live.t, sim.t, np.sqrt((sim.errors**2).sum(axis=(1, 2))))
+    assert e_live[-1] < 0.5 * e_live[0]  # converging
+    np.testing.assert_allclose(e_live[live.t > 1.0], e_sim[live.t > 1.0], rtol=0.08, atol=0.01)
+    for i in range(3):
+        z_sim = np.stack([np.interp(live.t, sim.t, sim.outputs[:, i, j]) for j in (0, 1)], -1)
+        assert np.abs(live.outputs[:, i] - z_sim).max() < 0.04
+    truth = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
+    poses = np.loadtxt(out / "poses.csv", delimiter=",", skiprows=1)
+    err = [
+        np.hypot(
+            poses[:, 1 + 4 * i] - truth[:, 1 + 3 * i], poses[:, 2 + 4 * i] - truth[:, 2 + 3 * i]
+        )
+        for i in range(3)
+    ]
+    assert np.max(err) < 1e-3  # the tracker in the loop: under a millimetre
+    robots = _link_log(out)
+    assert sorted(robots) == [1, 2, 3]
+    assert all(_last_drive(rows) == "0 0" for rows in robots.values())
+    assert (out / "scenario.yaml").is_file() and (out / "calibration.yaml").is_file()
+
+
+def _start(out: Path, duration: float) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "formtrack.cli_live", "live", "paper-exp1-sampled", "--emulate"]
+    cmd += ["--duration", str(duration), "--out", str(out), "--quiet"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _wait_for_frames(out: Path, t_run: float, proc: subprocess.Popen[bytes]) -> None:
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and proc.poll() is None:
+        frames = out / "frames.csv"
+        if frames.is_file():
+            lines = frames.read_text().splitlines()
+            if len(lines) > 2 and float(lines[-1].split(",")[1]) >= t_run:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"the live run did not reach t = {t_run} s")
+
+
+def test_a_killed_run_keeps_its_log_up_to_the_last_second(tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    proc = _start(out, 30.0)
+    try:
+        _wait_for_frames(out, 2.0, proc)
+        time.sleep(0.5)
+        killed_at = time.time()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        proc.kill()
+    start = json.loads((out / "events.jsonl").read_text().splitlines()[0])
+    assert start["event"] == "start"
+    for name in ("poses.csv", "frames.csv", "commands.csv"):
+        lines = (out / name).read_text().splitlines()
+        complete = [line for line in lines[1:] if line.count(",") == lines[0].count(",")]
+        last_t = float(complete[-1].split(",")[0 if name != "frames.csv" else 1])
+        assert start["wall_time"] + last_t > killed_at - 1.0, name
+    assert not (out / "metrics.json").exists()  # killed: no chance to finish
+    assert len((out / "link.log").read_text().splitlines()) > 100
+
+
+def test_sigterm_stops_every_robot_then_closes_the_log(tmp_path: Path) -> None:
+    out = tmp_path / "term"
+    proc = _start(out, 30.0)
+    try:
+        _wait_for_frames(out, 1.0, proc)
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(20)
+    finally:
+        proc.kill()
+    assert code == 130
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["stop_reason"] == "terminated (SIGTERM)"
+    assert (out / "trajectory.csv").is_file()
+    events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+    assert events[-1]["event"] == "stop" and events[-1]["reason"] == "terminated (SIGTERM)"
+    assert all(_last_drive(rows) == "0 0" for rows in _link_log(out).values())
+
+
+def _emulated_run(s: Scenario, folder: Path, duration: float) -> Any:
+    rig = emulated_rig(s, folder)
+    try:
+        result = run_live(
+            controller_config(s),
+            rig.source,
+            rig.link,
+            folder,
+            loop_settings(s, duration),
+            truth=rig.truth,
+        )
+    finally:
+        rig.close()
+    write_live_run(result)
+    return result
+
+
+def test_unplugging_a_robot_stops_every_robot_and_records_why(tmp_path: Path) -> None:
+    s = _with_live(
+        "paper-exp1-sampled", emulate={"faults": [{"type": "unplug", "robot": 2, "at": 1.0}]}
+    )
+    result = _emulated_run(s, tmp_path, 3.0)
+    assert isinstance(result.error, RobotLinkError)
+    assert result.stop_reason.startswith("link: robot 2 on /dev/")
+    assert "link lost" in result.stop_reason
+    assert (
+        json.loads((tmp_path / "metrics.json").read_text())["timing"]["stop_reason"]
+        == result.stop_reason
+    )
+    robots = _link_log(tmp_path)
+    assert robots[2][-1][3] == "unplugged"
+    assert _last_drive(robots[1]) == "0 0" and _last_drive(robots[3]) == "0 0"
+    assert 0.9 < result.trajectory.t[-1] < 1.2  # stopped right after the unplug
+
+
+def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> None:
+    s = _with_live(
+        "paper-exp1-sampled",
+        safety={"watchdog_timeout": 0.2},
+        emulate={"faults": [{"type": "hide", "robot": 3, "at": 1.0}]},
+    )
+    result = _emulated_run(s, tmp_path, 3.0)
+    assert isinstance(result.error, SafetyStop)
+    assert result.stop_reason.startswith("watchdog: robot 3 not seen for 0.2")
+    seen = result.trajectory.extras["seen"]
+    assert seen[result.trajectory.t < 0.99].all() and not seen[-1, 2]
+    assert 1.15 < result.trajectory.t[-1] < 1.3  # last frame before the stop
+    assert all(_last_drive(rows) == "0 0" for rows in _link_log(tmp_path).values())
+    events = (tmp_path / "events.jsonl").read_text()
+    assert '"reason": "watchdog: robot 3' in events
+
+
+def test_preflight_refuses_a_run_that_leaves_the_arena(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    s = _with_live("paper-exp1-sampled", safety={"arena": [[0.0, 0.0], [2.4, 0.86]]})
+    path = tmp_path / "s.yaml"
+    path.write_text(s.to_yaml())
+    code = main(["live", str(path), "--emulate", "--duration", "5", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("formtrack: error: pre-flight: predicted boundary violation: robot 1")
+    assert err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_hardware_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    calib = tmp_path / "calib.yaml"
+    calib.write_text(
+        "image_points: [[0, 0], [100, 0], [100, 100], [0, 100]]\nworld_points: [[0, 0], [1, 0], [1, 1], [0, 1]]\n"
+    )
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    import cv2
+
+    cv2.imwrite(str(frames / "f0.png"), np.zeros((48, 64), np.uint8))
+    folder = {"source": "folder", "device": str(frames)}
+    cases = [
+        (
+            {
+                "robots": {"ports": ["/dev/nope1", "/dev/nope2", "/dev/nope3"]},
+                "calibration": str(calib),
+                "camera": folder,
+            },
+            "robot 1: cannot open serial port /dev/nope1",
+        ),
+        (
+            {"robots": {"ports": ["/dev/a", "/dev/b", "/dev/c"]}, "calibration": "missing.yaml"},
+            "calibration file",
+        ),
+        ({"calibration": str(calib)}, "live.robots.ports is empty"),
+        (
+            {
+                "robots": {"ports": ["/dev/a", "/dev/b", "/dev/c"]},
+                "calibration": str(calib),
+                "camera": {"device": "/nope.mp4"},
+            },
+            "camera '/nope.mp4' cannot be opened",
+        ),
+    ]
+    for live, message in cases:
+        s = _with_live("paper-exp1-sampled", **live)
+        path = tmp_path / "s.yaml"
+        path.write_text(s.to_yaml())
+        code = main(["live", str(path), "--duration", "2", "--out", str(tmp_path / "o")])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert message in err and err.count("\n") == 1, err
