@@ -1,0 +1,311 @@
+"""Rules that span fields: what pydantic cannot check one field at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formtrack.errors import ScenarioError
+from formtrack.paths import Formula
+from formtrack.paths.expression import ExpressionError
+from formtrack.scenario.live import CalibrationSpec, LiveSpec
+from formtrack.scenario.messages import _rows, _show
+from formtrack.scenario.model import Scenario
+from formtrack.scenario.specs import (
+    MAX_OUTPUT_ROWS,
+    CircleSpec,
+    ExpressionSpec,
+    LemniscateSpec,
+    LineSpec,
+    UnicycleRobotsSpec,
+    WaypointsSpec,
+)
+
+
+def _check_fleet(s: Scenario) -> None:
+    """robots.count/layout against robots.initial, formation.repeat against offsets."""
+    r, f = s.robots, s.formation
+    if r.initial is not None and r.count is not None:
+        raise ScenarioError(
+            f"robots.initial and robots.count are mutually exclusive; give one, got "
+            f"{_rows(len(r.initial))} and count {r.count}"
+        )
+    if r.layout is not None and r.count is None:
+        raise ScenarioError("robots.layout needs robots.count, got a layout and no count")
+    if r.count is not None and r.layout is None:
+        raise ScenarioError(f"robots.layout is required with robots.count, got count {r.count}")
+    if r.initial is None and r.count is None:
+        raise ScenarioError(
+            "robots.initial is required (one row per robot), or robots.count with robots.layout"
+        )
+    if r.layout is not None and r.layout.heading != 0 and not isinstance(r, UnicycleRobotsSpec):
+        raise ScenarioError(
+            f"robots.layout.heading applies to unicycle robots, got {_show(r.layout.heading)} "
+            f"with model '{r.model}'"
+        )
+    if f.offsets is not None and f.repeat is not None:
+        raise ScenarioError(
+            "formation.offsets and formation.repeat are mutually exclusive; give one, got both"
+        )
+    if f.offsets is None and f.repeat is None:
+        raise ScenarioError(
+            "formation.offsets is required (one [cx, cy] per follower), or formation.repeat"
+        )
+
+
+def _check_engine(s: Scenario) -> None:
+    """simulation.engine 'compiled': sampled mode, ideal or quantised sensing, no avoidance."""
+    sim = s.simulation
+    if sim.engine != "compiled":
+        return
+    if sim.mode != "sampled":
+        raise ScenarioError(
+            f"simulation.engine 'compiled' needs simulation.mode 'sampled', got '{sim.mode}'"
+        )
+    for key in ("noise_std", "heading_noise_std", "latency_steps", "drop_rate", "comm_delay_steps"):
+        value = getattr(s.sensing, key)
+        if value != 0:
+            raise ScenarioError(
+                f"simulation.engine 'compiled' supports ideal or quantised sensing only; "
+                f"sensing.{key} must be 0, got {_show(value)} (use engine 'reference')"
+            )
+    if s.safety.avoidance_radius != 0:
+        raise ScenarioError(
+            "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, "
+            f"got {_show(s.safety.avoidance_radius)} (use engine 'reference')"
+        )
+
+
+def _check(s: Scenario) -> None:
+    """Rules that span fields (pydantic checked each field alone)."""
+    _check_fleet(s)
+    _check_engine(s)
+    n = s.n_robots
+    unicycle = isinstance(s.robots, UnicycleRobotsSpec)
+    width, names = (3, "x, y, theta") if unicycle else (2, "x, y")
+    for i, row in enumerate(s.robots.initial or []):
+        if len(row) != width:
+            raise ScenarioError(
+                f"robots.initial[{i}] has {len(row)} numbers; {s.robots.model} robots need "
+                f"{width} ({names}), got {_show(row)}"
+            )
+    if isinstance(s.robots, UnicycleRobotsSpec) and s.robots.offset_distance == 0:
+        raise ScenarioError(
+            "robots.offset_distance must be non-zero (the decoupling matrix of eq. (30) has "
+            "determinant l), got 0"
+        )
+    offsets = s.formation.offsets
+    if offsets is not None and len(offsets) != n - 1:
+        have = f"robots.initial has {n}" if s.robots.initial is not None else f"robots.count is {n}"
+        raise ScenarioError(
+            f"formation.offsets has {_rows(len(offsets))} but {have}; "
+            f"expected {n - 1} (one offset per follower)"
+        )
+    c = s.control
+    if c.velocities == "approximate" and c.tau is None:
+        raise ScenarioError("control.tau is required when control.velocities is 'approximate'")
+    p = s.path
+    if isinstance(p, WaypointsSpec):
+        _check_waypoints(p)
+    if isinstance(p, ExpressionSpec):
+        for axis in ("x", "y"):
+            try:
+                Formula.parse(p.x if axis == "x" else "0", p.y if axis == "y" else "0")
+            except ExpressionError as exc:
+                raise ScenarioError(f"path.{axis}: {exc}") from None
+    sim = s.simulation
+    _check_mode(s)
+    if s.live is not None:
+        _check_live(s, s.live)
+    output_dt = s.output_dt
+    if output_dt > sim.t_final:
+        raise ScenarioError(
+            f"simulation.output_dt must be <= simulation.t_final ({sim.t_final:g}), "
+            f"got {output_dt:g}"
+        )
+    steps = sim.t_final / output_dt
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ScenarioError(
+            f"simulation.output_dt must divide simulation.t_final ({sim.t_final:g}) into whole "
+            f"steps, got {output_dt:g} ({steps:.6g} steps)"
+        )
+    if steps + 1 > MAX_OUTPUT_ROWS:
+        raise ScenarioError(
+            f"simulation.output_dt gives {int(steps) + 1} output rows; at most {MAX_OUTPUT_ROWS} "
+            f"(raise output_dt), got {output_dt:g}"
+        )
+    if sim.method == "exact" and not isinstance(p, CircleSpec | LineSpec | LemniscateSpec):
+        raise ScenarioError(
+            "simulation.method 'exact' needs a circle, line or lemniscate path, "
+            f"got path.type '{p.type}'"
+        )
+
+
+def _whole(a: float, b: float) -> bool:
+    q = a / b
+    return abs(q - round(q)) <= 1e-9 * max(1.0, q)
+
+
+def _check_mode(s: Scenario) -> None:
+    sim = s.simulation
+    if sim.mode == "sampled":
+        if sim.dt > sim.t_final:
+            raise ScenarioError(
+                f"simulation.dt must be <= simulation.t_final ({sim.t_final:g}), got {sim.dt:g}"
+            )
+        if not _whole(sim.t_final, sim.dt):
+            raise ScenarioError(
+                f"simulation.dt must divide simulation.t_final ({sim.t_final:g}) into whole "
+                f"periods, got {sim.dt:g}"
+            )
+        if sim.output_dt is not None and not _whole(sim.output_dt, sim.dt):
+            raise ScenarioError(
+                f"simulation.output_dt must be a multiple of simulation.dt ({sim.dt:g}) in "
+                f"sampled mode, got {sim.output_dt:g}"
+            )
+        if sim.method != "auto":
+            raise ScenarioError(
+                "simulation.method applies to mode 'continuous' (the sampled engine is exact "
+                f"between samples), got {sim.method!r}"
+            )
+        return
+    for section, spec in (("sensing", s.sensing), ("safety", s.safety)):
+        default = type(spec)()
+        for key in type(spec).model_fields:
+            if key != "seed" and getattr(spec, key) != getattr(default, key):
+                raise ScenarioError(
+                    f"{section}.{key} applies to simulation.mode 'sampled', got "
+                    f"{_show(getattr(spec, key))} with mode 'continuous'"
+                )
+
+
+def _check_waypoints(p: WaypointsSpec) -> None:
+    if len(p.times) != len(p.points):
+        raise ScenarioError(
+            f"path.times has {len(p.times)} entries but path.points has {len(p.points)}; "
+            "they must match"
+        )
+    if len(p.times) < 2:
+        raise ScenarioError(f"path.points must have at least 2 waypoints, got {len(p.points)}")
+    d = np.diff(p.times)
+    if np.any(d <= 0):
+        i = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise ScenarioError(
+            f"path.times must be strictly increasing, got {_show(p.times[i])} "
+            f"after {_show(p.times[i - 1])}"
+        )
+    if p.ends == "periodic" and p.points[0] != p.points[-1]:
+        raise ScenarioError(
+            f"path.ends 'periodic' needs the first and last points equal, got {_show(p.points[0])} "
+            f"and {_show(p.points[-1])}"
+        )
+
+
+def _check_live(s: Scenario, live: LiveSpec) -> None:
+    """Rules of the ``live`` section that span fields."""
+    n = s.n_robots
+    if not isinstance(s.robots, UnicycleRobotsSpec):
+        raise ScenarioError(
+            "live applies to unicycle robots (the Creates of Section 6), got robots.model "
+            f"'{s.robots.model}'"
+        )
+    if s.robots.offset_distance < 0:
+        raise ScenarioError(
+            "robots.offset_distance must be > 0 for a live run (the front mark is l ahead of "
+            f"the rear one), got {_show(s.robots.offset_distance)}"
+        )
+    ports = live.robots.ports
+    if ports and len(ports) != n:
+        raise ScenarioError(
+            f"live.robots.ports has {len(ports)} entr{'y' if len(ports) == 1 else 'ies'} but "
+            f"robots.initial has {n}; expected {n} (one port per robot)"
+        )
+    twice = [p for i, p in enumerate(ports) if p in ports[:i]]
+    if twice:
+        raise ScenarioError(
+            f"live.robots.ports lists {_show(twice[0])} twice; each robot needs its own port"
+        )
+    for key, size in (
+        ("live.camera.resolution", live.camera.resolution),
+        ("live.emulate.resolution", live.emulate.resolution),
+    ):
+        if size is not None and len(size) != 2:
+            raise ScenarioError(f"{key} must be [width, height] in pixels, got {_show(size)}")
+    for key, box in (
+        ("live.safety.arena", live.safety.arena),
+        ("live.emulate.view", live.emulate.view),
+    ):
+        if box is not None and (
+            len(box) != 2 or not (box[0][0] < box[1][0] and box[0][1] < box[1][1])
+        ):
+            raise ScenarioError(
+                f"{key} must be [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax, "
+                f"got {_show(box)}"
+            )
+    tr = live.tracker
+    if tr.rear_diameter <= tr.front_diameter:
+        raise ScenarioError(
+            "live.tracker.rear_diameter must be > live.tracker.front_diameter (rear and front "
+            f"marks are told apart by size), got {_show(tr.rear_diameter)} and "
+            f"{_show(tr.front_diameter)}"
+        )
+    l = s.robots.offset_distance
+    if (tr.rear_diameter + tr.front_diameter) / 2 >= l:
+        raise ScenarioError(
+            "live.tracker: the marks overlap; (rear_diameter + front_diameter) / 2 must be < "
+            f"robots.offset_distance ({_show(l)}), got "
+            f"{_show((tr.rear_diameter + tr.front_diameter) / 2)}"
+        )
+    arena = live.safety.arena
+    if arena is not None:
+        (x0, y0), (x1, y1) = arena
+        for i, row in enumerate(s.initial_states().tolist()):
+            if not (x0 <= row[0] <= x1 and y0 <= row[1] <= y1):
+                raise ScenarioError(
+                    f"robots.initial[{i}] starts outside live.safety.arena {_show(arena)}, got "
+                    f"{_show(row[:2])}"
+                )
+    camera = live.camera
+    if camera.source in ("folder", "genicam") and not isinstance(camera.device, str):
+        what = "a folder of images" if camera.source == "folder" else "a GenTL producer (.cti)"
+        raise ScenarioError(
+            f"live.camera.device must be {what} for source '{camera.source}', got "
+            f"{_show(camera.device)}"
+        )
+    for i, f in enumerate(live.emulate.faults):
+        where = f"live.emulate.faults[{i}]"
+        if f.robot > n:
+            raise ScenarioError(
+                f"{where}.robot must be <= {n} (the number of robots), got {f.robot}"
+            )
+        if f.until is not None and f.type == "unplug":
+            raise ScenarioError(
+                f"{where}.until applies to type 'hide' (an unplugged link stays unplugged), got "
+                f"{_show(f.until)}"
+            )
+        if f.until is not None and f.until <= f.at:
+            raise ScenarioError(f"{where}.until must be > at ({_show(f.at)}), got {_show(f.until)}")
+
+
+def _check_calibration(c: CalibrationSpec) -> None:
+    if len(c.image_points) != len(c.world_points):
+        raise ScenarioError(
+            f"calibration.image_points has {len(c.image_points)} entries but "
+            f"calibration.world_points has {len(c.world_points)}; they must match"
+        )
+    for key in ("world_points", "image_points"):
+        pts = np.asarray(getattr(c, key), dtype=np.float64)
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
+            raise ScenarioError(
+                f"calibration.{key} must not all lie on one line (a homography needs 4 points "
+                f"in general position), got {_show(getattr(c, key))}"
+            )
+    if c.distortion is not None and c.camera_matrix is None:
+        raise ScenarioError(
+            "calibration.distortion needs calibration.camera_matrix (the distortion model is "
+            "in its pixel units)"
+        )
+    if c.resolution is not None and len(c.resolution) != 2:
+        raise ScenarioError(
+            f"calibration.resolution must be [width, height] in pixels, got {_show(c.resolution)}"
+        )

@@ -1,0 +1,169 @@
+"""Reading scenarios: YAML files, presets and plain data, into a validated :class:`Scenario`."""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Mapping
+from pathlib import Path as FilePath
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from formtrack.errors import ScenarioError
+from formtrack.scenario.checks import _check, _check_calibration
+from formtrack.scenario.live import CalibrationSpec
+from formtrack.scenario.messages import _describe, _kind
+from formtrack.scenario.model import Scenario
+from formtrack.scenario.specs import _Spec
+
+
+def parse_scenario(data: Any, source: str | None = None) -> Scenario:
+    """Validate plain data (a mapping, as from YAML) into a :class:`Scenario`.
+
+    Raises
+    ------
+    ScenarioError
+        One line: ``[source: ]field.path <rule>, got <value>``.
+    """
+    prefix = f"{source}: " if source else ""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(
+            f"{prefix}a scenario must be a mapping with keys robots, formation, path, control, "
+            f"simulation; got {_kind(data)}"
+        )
+    data = dict(data)
+    robots = data.get("robots")
+    if isinstance(robots, Mapping) and "model" not in robots:
+        data["robots"] = {"model": "point", **robots}
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        errs = exc.errors()
+        more = (
+            f" (and {len(errs) - 1} more problem{'s' if len(errs) > 2 else ''})"
+            if len(errs) > 1
+            else ""
+        )
+        raise ScenarioError(prefix + _describe(errs[0]) + more) from None
+    try:
+        _check(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(prefix + str(exc)) from None
+    if scenario.simulation.output_dt is None:
+        sim = scenario.simulation.model_copy(update={"output_dt": scenario.output_dt})
+        scenario = scenario.model_copy(update={"simulation": sim})
+    return scenario
+
+
+def load_scenario(source: str | FilePath | Mapping[str, Any]) -> Scenario:
+    """Load a scenario from a mapping, a YAML file or a bundled preset name.
+
+    A string that names an existing file is read as a file; otherwise it must be a preset
+    (``formtrack scenarios`` lists them). A folder of the same name as a preset does not hide
+    the preset.
+    """
+    if isinstance(source, Mapping):
+        return parse_scenario(source)
+    from formtrack.presets import preset_names
+
+    path = FilePath(source)
+    if not path.is_file() and str(source) in preset_names():
+        return load_preset(str(source))
+    return parse_scenario(read_yaml(path, str(source)), str(source))
+
+
+def load_preset(name: str) -> Scenario:
+    """Load the bundled preset ``name`` (``formtrack scenarios`` lists them)."""
+    from formtrack.presets import preset_names, preset_path
+
+    if name not in preset_names():
+        close = difflib.get_close_matches(name, preset_names(), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise ScenarioError(f"no preset named '{name}'{hint}")
+    return parse_scenario(read_yaml(preset_path(name), name), name)
+
+
+def read_yaml(path: FilePath, label: str) -> Any:
+    """Read a YAML file safely (no tags, no duplicate keys) with one-line errors."""
+    from formtrack.presets import preset_names
+
+    if not path.exists():
+        hint = ""
+        close = difflib.get_close_matches(label, preset_names(), n=1)
+        if close:
+            hint = f"; did you mean the preset '{close[0]}'?"
+        raise ScenarioError(
+            f"no scenario file or preset named '{label}'{hint} (formtrack scenarios lists presets)"
+        )
+    if path.is_dir():
+        raise ScenarioError(f"{label}: is a directory, not a scenario file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{label}: is not UTF-8 text") from None
+    except OSError as exc:
+        raise ScenarioError(f"{label}: cannot be read ({exc.strerror})") from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"{label}: invalid YAML{where}: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{label}: invalid YAML: {exc}") from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that rejects duplicate keys (PyYAML silently keeps the last one)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+class _CalibrationFile(_Spec):
+    calibration: CalibrationSpec
+
+
+def load_calibration(source: str | FilePath) -> CalibrationSpec:
+    """Read and validate a calibration file (``image_points``, ``world_points``, optional
+    ``camera_matrix``, ``distortion``, ``resolution``).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file, the field, the rule and the bad value.
+    """
+    path = FilePath(source)
+    if not path.is_file():
+        raise ScenarioError(
+            f"calibration file '{source}' not found (formtrack calibrate makes one)"
+        )
+    data = read_yaml(path, str(source))
+    if not isinstance(data, Mapping):
+        raise ScenarioError(
+            f"{source}: a calibration file must be a mapping with keys image_points, "
+            f"world_points; got {_kind(data)}"
+        )
+    try:
+        spec = _CalibrationFile.model_validate({"calibration": dict(data)}).calibration
+    except ValidationError as exc:
+        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")  # typos first
+        raise ScenarioError(f"{source}: {_describe(errs[0])}") from None
+    try:
+        _check_calibration(spec)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    return spec

@@ -1,0 +1,168 @@
+"""The sections of a scenario as frozen pydantic models (one field rule each)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Num = Annotated[float, Field(strict=True)]
+Positive = Annotated[float, Field(strict=True, gt=0)]
+NonNegative = Annotated[float, Field(strict=True, ge=0)]
+Count = Annotated[int, Field(strict=True, ge=0)]
+Vec2 = Annotated[list[Num], Field(min_length=2, max_length=2)]
+Pixels = Annotated[int, Field(strict=True, gt=0)]
+Row3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
+
+#: Most output rows a run may ask for (t_final / output_dt + 1).
+MAX_OUTPUT_ROWS = 10_000_000
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class LayoutSpec(_Spec):
+    """``robots.layout``: where ``robots.count`` robots start, instead of listing rows.
+
+    ``type: line``: R_i at ``origin + (i - 1) spacing``, all with heading ``heading`` (rad,
+    unicycles only).
+    """
+
+    type: Literal["line"] = "line"
+    origin: Vec2 = [0.0, 0.0]
+    spacing: Vec2
+    heading: Num = 0.0
+
+
+FleetCount = Annotated[int, Field(strict=True, ge=1)]
+
+
+class PointRobotsSpec(_Spec):
+    """``robots`` for point robots: initial positions, one row per robot, the leader last."""
+
+    model: Literal["point"] = "point"
+    initial: Annotated[list[list[Num]], Field(min_length=1)] | None = None
+    count: FleetCount | None = None
+    layout: LayoutSpec | None = None
+
+
+class UnicycleRobotsSpec(_Spec):
+    """``robots`` for unicycles: initial ``[x, y, theta]`` rows and the platform's geometry."""
+
+    model: Literal["unicycle"]
+    initial: Annotated[list[list[Num]], Field(min_length=1)] | None = None
+    count: FleetCount | None = None
+    layout: LayoutSpec | None = None
+    offset_distance: Num = 0.15
+    wheel_radius: Positive = 0.03
+    axle_length: Positive = 0.25
+    max_wheel_speed: Positive | None = None
+    quantize_commands: Annotated[bool, Field(strict=True)] = False
+
+
+RobotsSpec = Annotated[PointRobotsSpec | UnicycleRobotsSpec, Field(discriminator="model")]
+ROBOT_MODELS = ("point", "unicycle")
+
+
+class FormationSpec(_Spec):
+    """``formation``: offsets c_21, c_32, ...: the position of R_i relative to R_(i+1).
+
+    ``repeat: [cx, cy]`` instead of ``offsets`` uses the same offset for every link.
+    """
+
+    offsets: list[Vec2] | None = None
+    repeat: Vec2 | None = None
+
+
+class CircleSpec(_Spec):
+    """``path: {type: circle, center, radius, omega, phase}``."""
+
+    type: Literal["circle"]
+    center: Vec2
+    radius: Positive
+    omega: Num
+    phase: Num = 0.0
+
+
+class LineSpec(_Spec):
+    """``path: {type: line, start, velocity}``."""
+
+    type: Literal["line"]
+    start: Vec2
+    velocity: Vec2
+
+
+class LemniscateSpec(_Spec):
+    """``path: {type: lemniscate, center, size, omega}`` (figure-eight of Gerono)."""
+
+    type: Literal["lemniscate"]
+    center: Vec2 = [0.0, 0.0]
+    size: Positive
+    omega: Num
+
+
+class WaypointsSpec(_Spec):
+    """``path: {type: waypoints, times, points, ends}``: a C2 cubic spline."""
+
+    type: Literal["waypoints"]
+    times: list[Num]
+    points: list[Vec2]
+    ends: Literal["natural", "clamped", "periodic"] = "natural"
+
+
+class ExpressionSpec(_Spec):
+    """``path: {type: expression, x, y}``: formulas in ``t``."""
+
+    type: Literal["expression"]
+    x: str
+    y: str
+
+
+PathSpec = Annotated[
+    CircleSpec | LineSpec | LemniscateSpec | WaypointsSpec | ExpressionSpec,
+    Field(discriminator="type"),
+]
+
+
+class ControlSpec(_Spec):
+    """``control``: the law, its velocity source and gains."""
+
+    law: Literal["gamma1", "gamma2", "none"] = "gamma1"
+    velocities: Literal["exact", "approximate"] = "exact"
+    k: Positive = 1.0
+    km: Positive = 1.0
+    tau: Positive | None = None
+    filter_init: Literal["zero", "measured"] = "zero"
+
+
+class SimulationSpec(_Spec):
+    """``simulation``: engine, horizon and output grid."""
+
+    mode: Literal["continuous", "sampled"] = "continuous"
+    t_final: Positive = 40.0
+    dt: Positive = 0.008
+    output_dt: Positive | None = None
+    method: Literal["auto", "exact", "RK45", "DOP853", "Radau", "BDF", "LSODA"] = "auto"
+    rtol: Positive = 1e-9
+    atol: Positive = 1e-11
+    engine: Literal["auto", "reference", "compiled"] = "auto"
+
+
+class SensingSpec(_Spec):
+    """``sensing``: the measurement model of the sampled engine (every default is ideal)."""
+
+    quantization: NonNegative = 0.0
+    noise_std: NonNegative = 0.0
+    heading_noise_std: NonNegative = 0.0
+    latency_steps: Count = 0
+    drop_rate: Annotated[float, Field(strict=True, ge=0, lt=1)] = 0.0
+    seed: Count = 1
+    comm_delay_steps: Count = 0
+
+
+class SafetySpec(_Spec):
+    """``safety``: the reactive inter-robot avoidance term (off when the radius is 0)."""
+
+    avoidance_radius: NonNegative = 0.0
+    avoidance_gain: Positive = 0.05
