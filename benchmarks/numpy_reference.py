@@ -11,7 +11,9 @@ import numpy as np
 from formtrack.paths import Path
 
 
-def point_chain(z: np.ndarray, c: np.ndarray, path: Path, k: float, km: float, dt: float, steps: int) -> float:
+def point_chain(
+    z: np.ndarray, c: np.ndarray, path: Path, k: float, km: float, dt: float, steps: int
+) -> float:
     """gamma1, exact velocities, point robots ``z (n, 2)`` in place; returns int ||e|| dt."""
     t = np.arange(steps + 1) * dt
     m, dm, _ = path.jet(t)
@@ -69,7 +71,7 @@ def paper_batch(
 ) -> np.ndarray:
     """gamma1 with approximate velocities for a batch ``z (B, n, 2)``; returns e_tilde (B,)."""
     t = np.arange(steps + 1) * dt
-    m, dm, _ = path.jet(t)
+    m, _, _ = path.jet(t)
     eta_m = np.zeros(2)
     acc = np.zeros(z.shape[0])
     prev = np.zeros(z.shape[0])

@@ -16,7 +16,6 @@ import platform
 import subprocess
 import sys
 import time
-from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import numpy_reference as ref  # noqa: E402
+import peers as peer_bench  # noqa: E402
 
 from formtrack.laws import Law  # noqa: E402
 from formtrack.models import PointModel, UnicycleModel  # noqa: E402
@@ -40,22 +40,25 @@ G1 = Law("gamma1", "exact", k=1.7, km=0.6)
 PAPER = Law("gamma1", "approximate", k=1.0, km=1.0, tau=0.5)
 PAPER_Z0 = np.array([[-1.0, 3.0], [2.0, 2.0], [2.0, 5.0]])
 PAPER_C = np.array([[0.0, -4.0], [-3.0, 2.0]])
-PEERS = {"ir-sim": "irsim", "vmas": "vmas", "Robotarium simulator": "rps"}
 
 
 def machine() -> dict[str, Any]:
     cpu = "unknown"
+    flags: list[str] = []
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith("model name") and cpu == "unknown":
                 cpu = line.split(":", 1)[1].strip()
-                break
+            elif line.startswith("flags") and not flags:
+                flags = line.split(":", 1)[1].split()
     except OSError:
         pass
     import numba
 
     return {
         "cpu": cpu,
+        "avx512": "avx512f" in flags,
+        "cache": _caches(),
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "numpy": np.__version__,
@@ -64,6 +67,46 @@ def machine() -> dict[str, Any]:
         "threading_layer": _threading_layer(),
         "platform": platform.platform(),
     }
+
+
+def _caches() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    keep = [
+        ln.split(":", 1) for ln in out.splitlines() if ln.strip().startswith(("L1d", "L2", "L3"))
+    ]
+    return "; ".join(f"{k.strip()} {v.strip()}" for k, v in keep)
+
+
+def bandwidth() -> dict[str, float]:
+    """STREAM-like memory bandwidth (GB/s): numpy copy and triad on 256 MiB arrays (one
+    thread), and a compiled two-thread triad on the same arrays."""
+    import numba
+
+    n = 2**25
+    a = np.ones(n)
+    b = np.ones(n)
+    c = np.empty(n)
+    copy = best(lambda: np.copyto(c, a), 5)
+    triad = best(lambda: (np.multiply(b, 1.5, out=c), np.add(c, a, out=c)), 5)
+    prange = numba.prange
+
+    @numba.njit(parallel=True)
+    def fn(a: np.ndarray, b: np.ndarray, c: np.ndarray, s: float) -> None:
+        for i in prange(a.shape[0]):
+            c[i] = a[i] + s * b[i]
+
+    fn(a, b, c, 1.5)
+    par = best(lambda: fn(a, b, c, 1.5), 5)
+    out = {
+        "copy": 2 * 8 * n / copy / 1e9,  # read a, write c
+        "triad": 5 * 8 * n / triad / 1e9,  # two numpy passes: 3 + 2 arrays streamed
+        "triad_2t": 3 * 8 * n / par / 1e9,
+    }
+    print(json.dumps({"bandwidth_GBps": out}))
+    return out
 
 
 def _threading_layer() -> str:
@@ -91,16 +134,27 @@ def best(fn: Any, repeat: int) -> float:
     return min(times)
 
 
-def engine_seconds(n: int, steps: int, unicycle: bool, threads: int, repeat: int, **kw: Any) -> float:
+def engine_run(
+    n: int, steps: int, unicycle: bool, threads: int, repeat: int, **kw: Any
+) -> tuple[float, dict[str, Any]]:
+    """Best engine time of ``repeat`` metrics-only runs, and the engine's facts."""
     model = UnicycleModel(0.15) if unicycle else PointModel()
     x0 = chain(n, unicycle)
     out = []
+    meta: dict[str, Any] = {}
     for _ in range(repeat):
         r = compiled.simulate_batch(
             C, PATH, G1, x0, steps * DT, DT, models=model, per_robot=False, threads=threads, **kw
         )
         out.append(r.metadata["engine_seconds"])
-    return min(out)
+        meta = r.metadata
+    return min(out), meta
+
+
+def engine_seconds(
+    n: int, steps: int, unicycle: bool, threads: int, repeat: int, **kw: Any
+) -> float:
+    return engine_run(n, steps, unicycle, threads, repeat, **kw)[0]
 
 
 def numpy_seconds(n: int, steps: int, unicycle: bool, repeat: int) -> float:
@@ -124,9 +178,13 @@ def fleet_table(quick: bool) -> list[dict[str, Any]]:
             np_steps = max(20, min(steps, int(4e6 / n)))
             row: dict[str, Any] = {"robot": "unicycle" if unicycle else "point", "n": n}
             for threads in (1, 2):
-                s = engine_seconds(n, steps, unicycle, threads, 3, distance_every=0)
+                s, meta = engine_run(n, steps, unicycle, threads, 5, distance_every=0)
                 row[f"compiled_{threads}t"] = n * (steps + 1) / s
                 row[f"step_us_{threads}t"] = 1e6 * s / (steps + 1)
+                row[f"tile_{threads}t"] = meta["tile"]
+                row[f"chunks_{threads}t"] = meta["chunks_per_member"]
+            row["steps"] = steps
+            row["fused"] = bool(meta.get("fused_point_tile", False))
             s_np = numpy_seconds(n, np_steps, unicycle, 2)
             row["numpy"] = n * (np_steps + 1) / s_np
             row["numpy_step_us"] = 1e6 * s_np / (np_steps + 1)
@@ -152,6 +210,8 @@ def paper(quick: bool) -> dict[str, Any]:
     for _ in range(3):
         r = compiled.simulate_batch(PAPER_C, PATH, laws, z0, steps * DT, DT)
         batch.append(r.metadata["engine_seconds"])
+    lanes = r.metadata["lanes"]
+    one_thread = compiled.simulate_batch(PAPER_C, PATH, laws, z0, steps * DT, DT, threads=1)
     nb = min(B, 1000)
     s_np = best(lambda: ref.paper_batch(z0[:nb].copy(), PAPER_C, PATH, 1.0, 1.0, 0.5, DT, steps), 2)
     out = {
@@ -160,6 +220,9 @@ def paper(quick: bool) -> dict[str, Any]:
         "batch": B,
         "batch_s": min(batch),
         "batch_scenario_steps_per_s": B * (steps + 1) / min(batch),
+        "batch_lanes": lanes,
+        "batch_block": r.metadata["block"],
+        "batch_1t_s": one_thread.metadata["engine_seconds"],
         "numpy_batch": nb,
         "numpy_batch_s": s_np,
         "numpy_scenario_steps_per_s": nb * (steps + 1) / s_np,
@@ -209,14 +272,16 @@ def memory(quick: bool) -> list[dict[str, Any]]:
         state = n * (d + 2) * 8  # poses (or positions) + the gamma2 filter states
         inputs = n * d * 8  # the caller's (n, d) initial array, not the engine's
         rows.append(
-            {"robot": robot, "n": n, "peak_extra_bytes": extra, "state_bytes": state, "input_bytes": inputs}
+            {
+                "robot": robot,
+                "n": n,
+                "peak_extra_bytes": extra,
+                "state_bytes": state,
+                "input_bytes": inputs,
+            }
         )
         print(json.dumps(rows[-1]))
     return rows
-
-
-def peers() -> dict[str, str]:
-    return {name: ("installed" if find_spec(mod) else "not installed") for name, mod in PEERS.items()}
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> None:
@@ -227,8 +292,13 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     for robot, marker in (("point", "o"), ("unicycle", "s")):
         rr = [r for r in rows if r["robot"] == robot]
         n = [r["n"] for r in rr]
-        ax.loglog(n, [r["compiled_2t"] for r in rr], marker=marker, label=f"{robot}: compiled, 2 threads")
-        ax.loglog(n, [r["numpy"] for r in rr], marker=marker, ls="--", label=f"{robot}: plain numpy")
+        two = [r["compiled_2t"] for r in rr]
+        ax.loglog(n, two, marker=marker, label=f"{robot}: compiled, 2 threads")
+        ax.loglog(
+            n, [r["numpy"] for r in rr], marker=marker, ls="--", label=f"{robot}: plain numpy"
+        )
+    ax.axhline(3e9, color="0.5", lw=0.8, ls=":")
+    ax.axhline(1e8, color="0.5", lw=0.8, ls=":")
     ax.set_xlabel("robots n")
     ax.set_ylabel("robot-steps / s")
     ax.grid(True, which="both", alpha=0.3)
@@ -249,10 +319,11 @@ def main() -> int:
     compiled.simulate_batch(C, PATH, G1, chain(3, True), 10 * DT, DT, models=UnicycleModel(0.15))
     results = {
         "machine": machine(),
+        "bandwidth": bandwidth(),
         "fleets": fleet_table(args.quick),
         "paper": paper(args.quick),
         "memory": memory(args.quick),
-        "peers": peers(),
+        "peers": peer_bench.run(args.quick),
         "quick": args.quick,
     }
     results["machine"]["threading_layer"] = _threading_layer()

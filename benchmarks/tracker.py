@@ -7,11 +7,14 @@ synthetic 1024 x 768 frames at about 2.5 mm per pixel:
   clean frame, blur + noise, and perspective (12 degree tilt) + lens distortion + blur + noise;
 * cost per frame with one thread, for 3 and 50 robots: the steady state (every robot found
   in its tracking windows) and the whole-frame search (acquiring robots);
-* the emulated live loop (3 robots, Experiment 1, 10 s in real time): frame-to-command
-  latency percentiles and the per-stage times.
+* the emulated live loop (3 robots, Experiment 1, ``--duration`` s in real time, ``--runs``
+  runs of each set-up): frame-to-command latency percentiles and the per-stage times, with
+  the emulated hardware in the loop's process, in its own process (the default), and in its
+  own process with the loop at real-time priority (if the system allows it).
 
 The results replace the block between the benchmark markers in ``docs/live.md``. Timings
-are best-of-repeats (the machine's quietest moments) and medians; they depend on the machine.
+are best-of-repeats (the machine's quietest moments) and medians; they depend on the machine
+and on what else runs on it (the load average is printed with them).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import dataclasses
 import json
 import platform
 import shutil
@@ -94,14 +98,18 @@ def accuracy(frames: int = 300) -> dict[str, dict[str, float]]:
 
 
 def timed(f: Callable[[], object], number: int, repeat: int = 15) -> tuple[float, float]:
-    """(best, median) milliseconds per call over ``repeat`` batches of ``number`` calls."""
+    """(best, median) milliseconds per call over ``repeat`` batches of ``number`` calls.
+
+    The thread's CPU time (``time.thread_time``), not the wall clock: on a shared machine
+    the time other programs hold the CPU is not the tracker's cost.
+    """
     f()
     runs = []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.thread_time()
         for _ in range(number):
             f()
-        runs.append((time.perf_counter() - t) / number * 1e3)
+        runs.append((time.thread_time() - t) / number * 1e3)
     return min(runs), statistics.median(runs)
 
 
@@ -137,34 +145,69 @@ def cost() -> dict[str, dict[str, float]]:
     return out
 
 
-def latency(duration: float = 10.0) -> dict[str, float]:
+#: The loop's set-ups: (label, emulated hardware in its own process, real-time priority).
+SETUPS = [
+    ("emulation in the loop's process", False, None),
+    ("emulation in its own process (default)", True, None),
+    ("own process, loop at --priority 50", True, 50),
+]
+
+
+def latency(duration: float, separate: bool, priority: int | None) -> dict[str, float]:
     from formtrack.runtime.loop import run_live
     from formtrack.runtime.rig import controller_config, emulated_rig, loop_settings
     from formtrack.scenario import load_scenario
 
     s = load_scenario("paper-exp1-sampled")
+    settings = dataclasses.replace(loop_settings(s, duration), priority=priority)
     folder = Path(tempfile.mkdtemp(prefix="formtrack-bench-"))
     try:
-        rig = emulated_rig(s, folder)
+        rig = emulated_rig(s, folder, separate_process=separate)
         try:
-            res = run_live(
-                controller_config(s), rig.source, rig.link, folder, loop_settings(s, duration)
-            )
+            res = run_live(controller_config(s), rig.source, rig.link, folder, settings)
         finally:
             rig.close()
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+    if res.error is not None or res.stop_reason != "completed":
+        raise RuntimeError(f"benchmark run stopped: {res.stop_reason}")
     return {k: v for k, v in res.timing.items() if isinstance(v, int | float)}
 
 
+def priority_allowed() -> bool:
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except PermissionError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+def latencies(duration: float, runs: int) -> dict[str, list[dict[str, float]]]:
+    """``runs`` runs of each set-up, interleaved (so a busy minute hits every set-up)."""
+    setups = [x for x in SETUPS if x[2] is None or priority_allowed()]
+    out: dict[str, list[dict[str, float]]] = {label: [] for label, _, _ in setups}
+    for _ in range(runs):
+        for label, separate, priority in setups:
+            out[label].append(latency(duration, separate, priority))
+    return out
+
+
 def table(
-    acc: dict[str, dict[str, float]], cst: dict[str, dict[str, float]], lat: dict[str, float]
+    acc: dict[str, dict[str, float]],
+    cst: dict[str, dict[str, float]],
+    lat: dict[str, list[dict[str, float]]],
+    duration: float,
+    load: tuple[float, float, float],
 ) -> str:
     lines = [
         "Measured by `python benchmarks/tracker.py` on "
         f"{platform.processor() or platform.machine()}"
         f" ({os.cpu_count()} cores), Python {platform.python_version()}, OpenCV {cv2.__version__}"
-        f", {time.strftime('%Y-%m-%d')}.",
+        f", {time.strftime('%Y-%m-%d')}; load average {load[0]:.2f} / {load[1]:.2f} / "
+        f"{load[2]:.2f} (1 / 5 / 15 min) when it started.",
         "",
         "**Accuracy** (3 robots, 300 random frames each, errors against the rendered truth):",
         "",
@@ -181,7 +224,8 @@ def table(
         "",
         "Targets: <= 1 mm and <= 0.5 degree.",
         "",
-        "**Tracker cost per 1024 x 768 frame, one thread** (best / median of 15 batches, ms):",
+        "**Tracker cost per 1024 x 768 frame, one thread** (CPU time, best / median of 15 "
+        "batches, ms):",
         "",
         "| robots | steady state (tracking windows) | whole-frame search (acquisition) |",
         "|---|---|---|",
@@ -195,29 +239,44 @@ def table(
         "",
         "Targets: <= 0.3 ms (3 robots) and <= 0.8 ms (50 robots).",
         "",
-        "**Emulated live loop**, Experiment 1, 3 robots, 125 fps, 10 s in real time "
-        "(frame available -> wheel commands written to the three ptys):",
+        f"**Emulated live loop**, Experiment 1, 3 robots, 125 fps, {duration:g} s in real time "
+        "per run (latency: frame available -> wheel commands written to the three ptys; "
+        "stages in ms):",
         "",
-        "| frames | latency p50 / p99 / max (ms) | track p50 / p99 | control p50 / p99 | "
-        "send p50 / p99 | deadline misses | dropped frames |",
-        "|---|---|---|---|---|---|---|",
-        f"| {lat['frames']:.0f} | {lat['latency_ms_p50']:.3f} / {lat['latency_ms_p99']:.3f} / "
-        f"{lat['latency_ms_max']:.3f} | {lat['track_ms_p50']:.3f} / {lat['track_ms_p99']:.3f} | "
-        f"{lat['control_ms_p50']:.3f} / {lat['control_ms_p99']:.3f} | {lat['send_ms_p50']:.3f} / "
-        f"{lat['send_ms_p99']:.3f} | {lat['deadline_misses']:.0f} | {lat['dropped_frames']:.0f} |",
-        "",
-        "Target: latency p99 <= 1 ms.",
+        "| set-up | run | frames | latency p50 / p99 / max | track p50 / p99 | "
+        "control p50 / p99 | send p50 / p99 | deadline misses | dropped frames |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    for label, runs in lat.items():
+        for i, r in enumerate(runs):
+            lines.append(
+                f"| {label if i == 0 else ''} | {i + 1} | {r['frames']:.0f} | "
+                f"{r['latency_ms_p50']:.3f} / {r['latency_ms_p99']:.3f} / "
+                f"{r['latency_ms_max']:.3f} | {r['track_ms_p50']:.3f} / {r['track_ms_p99']:.3f} "
+                f"| {r['control_ms_p50']:.3f} / {r['control_ms_p99']:.3f} | "
+                f"{r['send_ms_p50']:.3f} / {r['send_ms_p99']:.3f} | {r['deadline_misses']:.0f} "
+                f"| {r['dropped_frames']:.0f} |"
+            )
+    lines += ["", "Target: latency p99 <= 1 ms. Median over the runs (p50 / p99):", ""]
+    for label, runs in lat.items():
+        p50 = statistics.median(r["latency_ms_p50"] for r in runs)
+        p99 = statistics.median(r["latency_ms_p99"] for r in runs)
+        worst = max(r["latency_ms_p99"] for r in runs)
+        lines.append(f"* {label}: {p50:.3f} / {p99:.3f} ms (worst run's p99 {worst:.3f} ms)")
     return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument("--runs", type=int, default=3, help="runs of each loop set-up")
+    parser.add_argument("--duration", type=float, default=10.0, help="seconds per loop run")
     args = parser.parse_args()
-    acc, cst, lat = accuracy(), cost(), latency()
+    load = os.getloadavg()
+    acc, cst = accuracy(), cost()
+    lat = latencies(args.duration, args.runs)
     print(json.dumps({"accuracy": acc, "cost_ms": cst, "latency": lat}, indent=1))
-    text = table(acc, cst, lat)
+    text = table(acc, cst, lat, args.duration, load)
     print(text)
     if not args.no_write:
         doc = DOC.read_text(encoding="utf-8")

@@ -38,7 +38,7 @@ def make_law(name: str, vel: str, init: str = "zero") -> Law:
     return Law(name, vel, k=1.7, km=0.6, tau=tau, filter_init=init)  # type: ignore[arg-type]
 
 
-def assert_same(ref: Any, got: Any, tol: float) -> None:
+def assert_same(ref: Any, got: Any, tol: float, distance: bool = True) -> None:
     np.testing.assert_allclose(got.states, ref.states, atol=tol, rtol=0)
     np.testing.assert_allclose(got.commands, ref.commands, atol=tol, rtol=0)
     np.testing.assert_allclose(got.errors, ref.errors, atol=tol, rtol=0)
@@ -55,9 +55,10 @@ def assert_same(ref: Any, got: Any, tol: float) -> None:
     np.testing.assert_allclose(mc.steady_state_amplitude, mr.steady_state_amplitude, atol=tol)
     np.testing.assert_allclose(mc.rms_error, mr.rms_error, atol=tol)
     assert mc.extra["saturated_steps"] == mr.extra["saturated_steps"]
-    assert mc.extra["min_inter_robot_distance"] == pytest.approx(
-        mr.extra["min_inter_robot_distance"], abs=tol
-    )
+    if distance:
+        assert mc.extra["min_inter_robot_distance"] == pytest.approx(
+            mr.extra["min_inter_robot_distance"], abs=tol
+        )
 
 
 def run_both(
@@ -105,6 +106,115 @@ def test_cache_blocks_tiles_and_the_chain_pipeline_match(
         ref, got, res = run_both(law, model, 0.003, distance_every=1, threads=threads)
         assert res.metadata["chunks_per_member"] == threads
         assert_same(ref, got, 1e-11)
+
+
+POINT_LAWS = [(name, vel) for name in ("gamma1", "none") for vel in ("exact", "approximate")]
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("offsets", ["per link", "repeated"])
+@pytest.mark.parametrize(("name", "vel"), POINT_LAWS)
+def test_the_fused_point_tile_matches_the_reference(
+    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, offsets: str, threads: int
+) -> None:
+    # Ideal point robots without gamma2 take one fused pass per sample (kernels.point); tiny
+    # blocks and tiles so 5 robots span several blocks, 2 chunks and a pipeline.
+    monkeypatch.setattr(C, "POINT_BLOCK", 2)
+    monkeypatch.setattr(C, "TILE", 3)
+    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    law = make_law(name, vel, "measured")
+    c = OFFSETS if offsets == "per link" else np.array([0.45, -0.35])
+    ref = simulate_sampled(Formation.chain(np.broadcast_to(c, (N - 1, 2))), PATH, law, Z0, 2.0, 0.01)
+    for rows in (1, 4):  # every sample an output row (records, amplitude), or one in four
+        res = C.simulate_batch(
+            c, PATH, law, Z0, 2.0, 0.01, output_every=rows, record=rows == 1,
+            distance_every=7, threads=threads,
+        )  # fmt: skip
+        assert res.metadata["fused_point_tile"] and res.metadata["chunks_per_member"] == threads
+        if rows == 1:
+            assert_same(ref, C.member_trajectory(res, 0, PATH, PointModel()), 1e-12, distance=False)
+        mr = compute_metrics(ref)
+        assert res.e_tilde[0] == pytest.approx(mr.e_tilde, abs=1e-12)
+        assert res.final_error_norm[0] == pytest.approx(mr.final_error_norm, abs=1e-12)
+        np.testing.assert_allclose(res.final_states[0], ref.states[-1], atol=1e-12, rtol=0)
+        # Distances every 7 samples: never below the reference's check at every sample.
+        assert res.min_inter_robot_distance[0] >= mr.extra["min_inter_robot_distance"] - 1e-12
+
+
+def member_batch(unicycle: bool, B: int) -> tuple[list[Any], list[Any], Any, Any]:
+    """B members that differ in gains, tau, geometry, path, offsets and initial states."""
+    offsets = OFFSETS[None] * (1.0 + 0.1 * np.arange(B))[:, None, None]
+    paths = [Circle(np.array([2.1, -0.7 + 0.1 * b]), 1.3, 0.37 + 0.02 * b, 0.4) for b in range(B)]
+    base = POSES if unicycle else Z0
+    initial = base[None] + RNG.normal(0.0, 0.2, (B, *base.shape))
+    models: list[Any] = [
+        UnicycleModel(0.15 + 0.01 * b, 0.03, 0.25, max_wheel_speed=14.0, quantize=True)
+        if unicycle else PointModel()
+        for b in range(B)
+    ]  # fmt: skip
+    return models, paths, offsets, initial
+
+
+@pytest.mark.parametrize("quant", [0.0, 0.003])
+@pytest.mark.parametrize("unicycle", [False, True], ids=["point", "unicycle"])
+@pytest.mark.parametrize(("name", "vel"), LAWS)
+def test_member_lanes_match_the_reference_engine(
+    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, unicycle: bool, quant: float
+) -> None:
+    # Many short chains put the members in the vector lanes (kernels.members); 11 members in
+    # units of 8 (a full unit and a partial one) on 2 threads.
+    monkeypatch.setattr(C, "MEMBERS_MIN_B", 2)
+    monkeypatch.setattr(C, "MEMBERS_UNIT_ROBOTS", 40)
+    B = 11
+    models, paths, offsets, initial = member_batch(unicycle, B)
+    laws = [
+        Law(name, vel, k=1.7 + 0.1 * b, km=0.6 + 0.05 * b,  # type: ignore[arg-type]
+            tau=0.3 + 0.02 * b if vel == "approximate" else None, filter_init="measured")
+        for b in range(B)
+    ]  # fmt: skip
+    res = C.simulate_batch(
+        offsets, paths, laws, initial, 2.0, 0.01, models=models, quantization=quant,
+        output_every=2, threads=2,
+    )  # fmt: skip
+    assert res.metadata["lanes"] == "members" and res.metadata["block"] == 8
+    for b in (0, 7, 8, 10):
+        ref = simulate_sampled(
+            Formation.chain(offsets[b]), paths[b], laws[b], initial[b], 2.0, 0.01,
+            model=models[b], sensing=Sensing(quantization=quant), output_every=2,
+        )  # fmt: skip
+        mr = compute_metrics(ref)
+        tol = 1e-11
+        assert res.e_tilde[b] == pytest.approx(mr.e_tilde, abs=tol)
+        assert res.final_error_norm[b] == pytest.approx(mr.final_error_norm, abs=tol)
+        assert res.max_error_norm[b] == pytest.approx(mr.max_error_norm, abs=tol)
+        if mr.delta_tilde is not None and res.delta_tilde is not None:
+            assert res.delta_tilde[b] == pytest.approx(mr.delta_tilde, abs=tol)
+        assert res.steady_state_amplitude is not None and res.rms_error is not None
+        np.testing.assert_allclose(res.steady_state_amplitude[b], mr.steady_state_amplitude, atol=tol)
+        assert res.steady_state_amplitude_max[b] == pytest.approx(max(mr.steady_state_amplitude), abs=tol)
+        np.testing.assert_allclose(res.rms_error[b], mr.rms_error, atol=tol)
+        assert res.saturated_steps[b] == mr.extra["saturated_steps"]
+        assert res.min_inter_robot_distance[b] == pytest.approx(
+            mr.extra["min_inter_robot_distance"], abs=tol
+        )
+        np.testing.assert_allclose(res.final_states[b], ref.states[-1], atol=tol, rtol=0)
+    if unicycle:
+        assert res.saturated_steps.sum() > 0  # the wheel limit was exercised
+
+
+def test_member_lanes_equal_robot_lanes_on_a_large_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    B = 300
+    models, paths, offsets, initial = member_batch(True, B)
+    laws = [Law("gamma2", "approximate", 1.7, 0.6, 0.1 + 0.001 * b) for b in range(B)]
+    args = (offsets, paths, laws, initial, 1.0, 0.01)
+    lanes = C.simulate_batch(*args, models=models, distance_every=5)
+    monkeypatch.setattr(C, "MEMBERS_MIN_B", B + 1)
+    robots = C.simulate_batch(*args, models=models, distance_every=5)
+    assert (lanes.metadata["lanes"], robots.metadata["lanes"]) == ("members", "robots")
+    for key in ("e_tilde", "delta_tilde", "final_error_norm", "max_error_norm",
+                "steady_state_amplitude_max", "min_inter_robot_distance", "final_states"):  # fmt: skip
+        np.testing.assert_allclose(getattr(lanes, key), getattr(robots, key), atol=1e-11, rtol=0)
+    np.testing.assert_array_equal(lanes.saturated_steps, robots.saturated_steps)
 
 
 def test_a_batch_of_different_members_matches_each_reference_run() -> None:

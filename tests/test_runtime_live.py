@@ -4,8 +4,9 @@ the real serial driver, the synthetic camera and the real tracker (no mocks).
 * with ideal timing (a virtual clock, commands acting at once, perfect poses through the
   sampled engine's sensing model) a live run reproduces the sampled-data engine exactly;
 * in real time, an Experiment preset converges like its simulation;
-* a killed run keeps its log up to the last second; an unplugged robot or a hidden one stops
-  every robot, with the reason recorded; SIGTERM stops cleanly.
+* a killed run keeps its log up to the last second, its emulated hardware exits, and
+  ``formtrack recover`` rebuilds its record; an unplugged robot or a hidden one stops every
+  robot, with the reason recorded; SIGTERM stops cleanly.
 """
 
 from __future__ import annotations
@@ -156,12 +157,28 @@ def _wait_for_frames(out: Path, t_run: float, proc: subprocess.Popen[bytes]) -> 
     raise AssertionError(f"the live run did not reach t = {t_run} s")
 
 
-def test_a_killed_run_keeps_its_log_up_to_the_last_second(tmp_path: Path) -> None:
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.is_file() else []
+
+
+def _alive(pid: int) -> bool:
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+    except (FileNotFoundError, IndexError):
+        return False
+
+
+def test_a_killed_run_keeps_its_log_and_formtrack_recover_rebuilds_its_record(
+    tmp_path: Path,
+) -> None:
     out = tmp_path / "killed"
     proc = _start(out, 30.0)
     try:
         _wait_for_frames(out, 2.0, proc)
         time.sleep(0.5)
+        testbed = _children(proc.pid)  # the emulated robots and camera, in their own process
         killed_at = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
@@ -175,7 +192,36 @@ def test_a_killed_run_keeps_its_log_up_to_the_last_second(tmp_path: Path) -> Non
         last_t = float(complete[-1].split(",")[0 if name != "frames.csv" else 1])
         assert start["wall_time"] + last_t > killed_at - 1.0, name
     assert not (out / "metrics.json").exists()  # killed: no chance to finish
+    deadline = time.monotonic() + 5
+    while any(_alive(pid) for pid in testbed) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert testbed and not any(_alive(pid) for pid in testbed)  # it noticed, and exited
     assert len((out / "link.log").read_text().splitlines()) > 100
+
+    cmd = [sys.executable, "-m", "formtrack", "recover", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "killed: the log ends at t = " in done.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["recovered"] is True and metrics["engine"] == "live"
+    assert metrics["stop_reason"].startswith("killed: the log ends at t = ")
+    # The replay is the run's own controller: it agrees with what was sent, within a 1 mm/s
+    # step of one wheel (the log's rounded poses may tip a wheel speed to the next mm/s).
+    assert metrics["recovered_command_mismatch"] <= 1e-3 / 0.25 + 1e-9
+    assert "e_tilde" in metrics and metrics["timing"]["latency_ms_p99"] > 0
+    traj = read_trajectory_csv(out / "trajectory.csv")
+    poses = np.loadtxt(out / "poses.csv", delimiter=",", skiprows=1, max_rows=traj.t.size + 200)
+    commands = np.loadtxt(out / "commands.csv", delimiter=",", skiprows=1, max_rows=traj.t.size)
+    assert traj.t[-1] > 1.5 and metrics["timing"]["frames"] == traj.t.size
+    np.testing.assert_allclose(traj.t, commands[:, 0])
+    np.testing.assert_allclose(traj.commands, commands[:, 1:].reshape(-1, 3, 4)[..., :2])
+    rows = np.searchsorted(poses[:, 0], traj.t)
+    measured = poses[rows, 1:].reshape(-1, 3, 4)
+    seen = measured[..., 3] > 0.5
+    np.testing.assert_allclose(traj.states[seen], measured[..., :3][seen])
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2
+    assert again.stderr.strip().endswith("already has metrics.json (the run finished); --force rebuilds it")
 
 
 def test_sigterm_stops_every_robot_then_closes_the_log(tmp_path: Path) -> None:
@@ -196,8 +242,8 @@ def test_sigterm_stops_every_robot_then_closes_the_log(tmp_path: Path) -> None:
     assert all(_last_drive(rows) == "0 0" for rows in _link_log(out).values())
 
 
-def _emulated_run(s: Scenario, folder: Path, duration: float) -> Any:
-    rig = emulated_rig(s, folder)
+def _emulated_run(s: Scenario, folder: Path, duration: float, separate: bool = True) -> Any:
+    rig = emulated_rig(s, folder, separate_process=separate)
     try:
         result = run_live(
             controller_config(s),
@@ -213,11 +259,14 @@ def _emulated_run(s: Scenario, folder: Path, duration: float) -> Any:
     return result
 
 
-def test_unplugging_a_robot_stops_every_robot_and_records_why(tmp_path: Path) -> None:
+@pytest.mark.parametrize("separate", [True, False], ids=["testbed-process", "one-process"])
+def test_unplugging_a_robot_stops_every_robot_and_records_why(
+    tmp_path: Path, separate: bool
+) -> None:
     s = _with_live(
         "paper-exp1-sampled", emulate={"faults": [{"type": "unplug", "robot": 2, "at": 1.0}]}
     )
-    result = _emulated_run(s, tmp_path, 3.0)
+    result = _emulated_run(s, tmp_path, 3.0, separate)
     assert isinstance(result.error, RobotLinkError)
     assert result.stop_reason.startswith("link: robot 2 on /dev/")
     assert "link lost" in result.stop_reason

@@ -19,6 +19,7 @@ from formtrack.errors import ScenarioError
 from formtrack.runtime.calibration import Calibration
 from formtrack.runtime.camera import FolderCamera
 from formtrack.runtime.clock import VirtualClock
+from formtrack.runtime.marks import find_blobs
 from formtrack.runtime.offline import calibrate_image, track_recording
 from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
 from formtrack.runtime.tracker import Tracker, TrackerParams
@@ -87,6 +88,32 @@ def test_identities_follow_moving_robots_and_a_hidden_one_is_missing() -> None:
         d = np.hypot(*(result.poses[visible, :2] - truth[visible, :2]).T)
         assert d.max() < 1e-3
         assert result.searched == (k == 0 or hidden or k == 30)
+
+
+def test_the_coarse_search_finds_the_same_blobs_as_the_full_frame() -> None:
+    cam = _camera(12.0, [-0.08, 0.02, 0, 0, 0], 1.2, 3.0)
+    image = cam.render(_random_poses(np.random.default_rng(2), 5))
+    full = find_blobs(image, 100)
+    assert full.shape == (10, 2)
+    for step, labels in [(1, True), (4, False), (4, True)]:
+        rough = find_blobs(image, 100, step, labels)
+        assert rough.shape == full.shape
+        gap = np.hypot(*(rough[:, None] - full[None]).transpose(2, 0, 1)).min(axis=1)
+        assert gap.max() <= step  # good to the sampling step, for measure() to refine
+
+
+def test_a_large_fleet_is_acquired_in_one_frame() -> None:
+    n = 24  # enough for the search to label components instead of tracing contours
+    x, y = np.meshgrid(0.05 + 0.3 * np.arange(8), 0.1 + 0.45 * np.arange(3))
+    heading = np.where(np.arange(n) % 2 == 0, np.pi / 2, -np.pi / 2) + 0.3
+    truth = np.column_stack([x.ravel(), y.ravel(), heading])
+    cam = _camera(0.0, None, 0.8, 2.0)
+    tracker = Tracker(cam.calibration, TrackerParams(L), n)
+    state, result = tracker.step(tracker.initial_state(truth + 0.02), cam.render(truth), 0.0)
+    assert result.searched and result.seen.all()
+    assert np.hypot(*(result.poses[:, :2] - truth[:, :2]).T).max() < 1e-3
+    _, again = tracker.step(state, cam.render(truth), 0.01)
+    assert not again.searched and again.seen.all()
 
 
 def test_marks_too_close_or_of_one_size_are_not_a_robot() -> None:

@@ -1,4 +1,4 @@
-"""The live commands of ``formtrack``: ``live``, ``track`` and ``calibrate``.
+"""The live commands of ``formtrack``: ``live``, ``recover``, ``track`` and ``calibrate``.
 
 ``cli.build_parser`` calls :func:`add_live_parsers`. Heavy imports (OpenCV, pyserial, the
 runtime) happen inside the commands; every user error ends as one line and exit status 2.
@@ -7,6 +7,7 @@ runtime) happen inside the commands; every user error ends as one line and exit 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from datetime import datetime
@@ -31,6 +32,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
     if not (0 < value < float("inf")):
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 1-99 (SCHED_FIFO priorities), got {value}")
     return value
 
 
@@ -82,7 +93,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     duration = args.duration if args.duration is not None else scenario.simulation.t_final
-    settings = loop_settings(scenario, duration)
+    settings = dataclasses.replace(loop_settings(scenario, duration), priority=args.priority)
     report = preflight(scenario, duration)
     for issue in report.issues:
         print(f"pre-flight: {issue}")
@@ -141,6 +152,23 @@ def _summary(metrics: dict[str, Any], folder: Path) -> str:
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from formtrack.records import METRICS_FILE
+    from formtrack.runtime.recovery import recover_run
+
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise FormtrackError(f"{folder}: no such run folder")
+    if (folder / METRICS_FILE).exists() and not args.force:
+        raise FormtrackError(
+            f"{folder}: already has {METRICS_FILE} (the run finished); --force rebuilds it"
+        )
+    metrics = write_live_run(recover_run(folder))
+    if not args.quiet:
+        print(_summary(metrics, folder))
+    return 0
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
@@ -212,7 +240,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def add_live_parsers(sub: Any) -> None:
-    """Add ``live``, ``track`` and ``calibrate`` to the ``formtrack`` sub-parsers."""
+    """Add ``live``, ``recover``, ``track`` and ``calibrate`` to the ``formtrack`` sub-parsers."""
     lv = sub.add_parser("live", help="run a scenario on robots (or --emulate them) in real time")
     lv.add_argument("scenario", help="scenario YAML file (with a live: section) or preset name")
     lv.add_argument(
@@ -223,8 +251,24 @@ def add_live_parsers(sub: Any) -> None:
     lv.add_argument("--duration", type=_positive, default=None, help="seconds (default t_final)")
     lv.add_argument("--out", type=Path, default=None, help="run folder (default runs/live-...)")
     lv.add_argument("--force", action="store_true", help="start despite pre-flight issues")
+    lv.add_argument(
+        "--priority",
+        type=_priority,
+        default=None,
+        metavar="N",
+        help="run the loop at real-time priority N, 1-99 (Linux SCHED_FIFO; needs root or "
+        "an rtprio limit)",
+    )
     lv.add_argument("--quiet", action="store_true")
     lv.set_defaults(func=_cmd_live)
+
+    rc = sub.add_parser(
+        "recover", help="rebuild trajectory.csv and metrics.json of a killed live run"
+    )
+    rc.add_argument("folder", help="the live run's folder (its crash-safe log)")
+    rc.add_argument("--force", action="store_true", help="replace an existing metrics.json")
+    rc.add_argument("--quiet", action="store_true")
+    rc.set_defaults(func=_cmd_recover)
 
     tr = sub.add_parser("track", help="track a recording offline into poses.csv")
     tr.add_argument("source", help="video file, image folder, or camera index")
@@ -259,7 +303,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m formtrack.cli_live live|track|calibrate ...``: the live commands alone."""
+    """``python -m formtrack.cli_live live|recover|track|calibrate ...``: the live commands."""
     parser = _Parser(prog="formtrack", description="formtrack's live commands")
     add_live_parsers(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
     args = parser.parse_args(argv)

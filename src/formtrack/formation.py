@@ -12,10 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TypeVar
 
 import numpy as np
 
 from formtrack._types import BoolArray, FloatArray, IntArray
+
+_A = TypeVar("_A", bound=np.ndarray)
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,28 +75,36 @@ class Formation:
         """Number of robots."""
         return int(self.parents.shape[0])
 
-    @property
+    # The graph is immutable, so what is derived from it is computed once (the live loop
+    # evaluates the law every few milliseconds); the cached arrays are read-only.
+
+    @cached_property
     def leader(self) -> int:
         """Row of the leader."""
         return int(np.flatnonzero(self.parents < 0)[0])
 
-    @property
+    @cached_property
     def followers(self) -> IntArray:
         """Rows of the followers, in row order."""
-        return np.flatnonzero(self.parents >= 0)
+        return _frozen(np.flatnonzero(self.parents >= 0))
 
-    @property
+    @cached_property
     def is_chain(self) -> bool:
         """True for the paper's chain: row i follows row i + 1 and the last row leads."""
         n = self.n
         return bool(np.array_equal(self.parents, np.append(np.arange(1, n), -1)))
 
-    @property
+    @cached_property
     def has_followers(self) -> BoolArray:
         """``(n,)`` mask of the robots some other robot follows (gamma2's velocity sources)."""
         mask = np.zeros(self.n, dtype=bool)
         mask[self.parents[self.parents >= 0]] = True
-        return mask
+        return _frozen(mask)
+
+    @cached_property
+    def _parent_rows(self) -> IntArray:
+        """Each robot's parent row, the leader's own row standing in for its parent."""
+        return _frozen(np.where(self.parents < 0, 0, self.parents))
 
     @cached_property
     def levels(self) -> tuple[IntArray, ...]:
@@ -110,8 +121,7 @@ class Formation:
             What the leader follows (m(t) for positions, dm/dt or phi_m for velocities).
         """
         x = np.asarray(x, dtype=np.float64)
-        idx = np.where(self.parents < 0, 0, self.parents)
-        out = x[..., idx, :].copy()
+        out = x[..., self._parent_rows, :]  # fancy indexing: already a copy
         out[..., self.leader, :] = root
         return out
 
@@ -153,6 +163,11 @@ class Formation:
         f = self.followers
         P[f, self.parents[f]] = 1.0
         return P
+
+
+def _frozen(a: _A) -> _A:
+    a.setflags(write=False)
+    return a
 
 
 def _check_reaches_leader(parents: IntArray, leader: int) -> None:

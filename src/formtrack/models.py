@@ -26,7 +26,10 @@ def controlled_point(poses: npt.ArrayLike, l: float) -> FloatArray:
     """alpha_i = [x + l cos theta, y + l sin theta] of eq. (29), shape ``(..., n, 2)``."""
     p = np.asarray(poses, dtype=np.float64)
     th = p[..., 2]
-    return np.stack([p[..., 0] + l * np.cos(th), p[..., 1] + l * np.sin(th)], axis=-1)
+    out = np.empty((*p.shape[:-1], 2))
+    np.add(p[..., 0], l * np.cos(th), out=out[..., 0])
+    np.add(p[..., 1], l * np.sin(th), out=out[..., 1])
+    return out
 
 
 def decoupling_inverse(theta: npt.ArrayLike, l: float) -> FloatArray:
@@ -49,8 +52,10 @@ def linearizing_command(poses: npt.ArrayLike, u_bar: npt.ArrayLike, l: float) ->
     u = np.asarray(u_bar, dtype=np.float64)
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     v = c * u[..., 0] + s * u[..., 1]
-    w = (-s * u[..., 0] + c * u[..., 1]) / l
-    return np.stack([v, w], axis=-1)
+    out = np.empty((*v.shape, 2))  # cheaper than np.stack on the live loop's tiny arrays
+    out[..., 0] = v
+    np.divide(-s * u[..., 0] + c * u[..., 1], l, out=out[..., 1])
+    return out
 
 
 def unicycle_rates(poses: npt.ArrayLike, vw: npt.ArrayLike) -> FloatArray:
@@ -87,14 +92,20 @@ def wheel_speeds(vw: npt.ArrayLike, r: float, L: float) -> FloatArray:
     """
     c = np.asarray(vw, dtype=np.float64)
     v, w = c[..., 0], c[..., 1]
-    return np.stack([v / r + L / (2 * r) * w, v / r - L / (2 * r) * w], axis=-1)
+    out = np.empty(c.shape)
+    np.add(v / r, L / (2 * r) * w, out=out[..., 0])
+    np.subtract(v / r, L / (2 * r) * w, out=out[..., 1])
+    return out
 
 
 def body_speeds(wheels: npt.ArrayLike, r: float, L: float) -> FloatArray:
     """``[v, w]`` from wheel speeds ``[w_r, w_l]``: the inverse of :func:`wheel_speeds`."""
     ww = np.asarray(wheels, dtype=np.float64)
     wr, wl = ww[..., 0], ww[..., 1]
-    return np.stack([0.5 * r * (wr + wl), r * (wr - wl) / L], axis=-1)
+    out = np.empty(ww.shape)
+    np.multiply(0.5 * r, wr + wl, out=out[..., 0])
+    np.divide(r * (wr - wl), L, out=out[..., 1])
+    return out
 
 
 def saturate_wheels(wheels: npt.ArrayLike, limit: float) -> tuple[FloatArray, BoolArray]:
@@ -104,7 +115,7 @@ def saturate_wheels(wheels: npt.ArrayLike, limit: float) -> tuple[FloatArray, Bo
     of the robots that were saturated.
     """
     ww = np.asarray(wheels, dtype=np.float64)
-    peak = np.max(np.abs(ww), axis=-1)
+    peak = np.maximum.reduce(np.abs(ww), axis=-1)
     over = peak > limit
     scale = np.where(over, limit / np.where(over, peak, 1.0), 1.0)
     return ww * scale[..., None], over
@@ -113,7 +124,7 @@ def saturate_wheels(wheels: npt.ArrayLike, limit: float) -> tuple[FloatArray, Bo
 def quantize_wheels(wheels: npt.ArrayLike, r: float, step: float = 1e-3) -> FloatArray:
     """Round each wheel's rim speed to a multiple of ``step`` m/s (the Create's 1 mm/s)."""
     ww = np.asarray(wheels, dtype=np.float64)
-    return np.round(ww * r / step) * step / r
+    return (ww * r / step).round() * step / r
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,8 @@ frame with no robot at all is skipped like a dropped frame. The memory is explic
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +29,11 @@ from formtrack.laws import Law, control
 from formtrack.models import UnicycleModel
 from formtrack.paths import Path
 from formtrack.safety import avoidance
+
+
+def _constant(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,9 +56,33 @@ class ControllerConfig:
     avoidance_gain: float = 0.05
     period: float = 0.008
 
+    # What every frame needs and no frame changes, worked out once.
 
-@dataclass(frozen=True, eq=False)
-class ControllerState:
+    @cached_property
+    def estimated(self) -> BoolArray:
+        """``(n,)`` robots whose velocity the law estimates."""
+        mask = self.law.estimated_robots(self.formation)
+        mask.setflags(write=False)
+        return mask
+
+    @cached_property
+    def tau(self) -> float:
+        """The filters' time constant (s; 0 with exact velocities)."""
+        return float(self.law.tau) if self.law.approximate and self.law.tau is not None else 0.0
+
+    @cached_property
+    def shares_estimates(self) -> bool:
+        """True when the law feeds forward the parents' estimated velocities (gamma2)."""
+        return self.law.name == "gamma2" and self.law.approximate
+
+    @cached_property
+    def no_estimate(self) -> tuple[FloatArray, FloatArray]:
+        """Read-only NaN ``phi (n, 2)`` and ``phi_m (2,)``: no velocity estimated."""
+        n = self.formation.n
+        return _constant(np.full((n, 2), np.nan)), _constant(np.full(2, np.nan))
+
+
+class ControllerState(NamedTuple):
     """The controller's memory between frames.
 
     Parameters
@@ -70,8 +101,7 @@ class ControllerState:
     command: FloatArray
 
 
-@dataclass(frozen=True, eq=False)
-class ControllerOutput:
+class ControllerOutput(NamedTuple):
     """One frame's result.
 
     Parameters
@@ -95,10 +125,9 @@ class ControllerOutput:
 
 def initial_state(config: ControllerConfig, t: float, poses: FloatArray) -> ControllerState:
     """The state before the first frame at time ``t`` with all robots seen at ``poses``."""
-    est = config.law.estimated_robots(config.formation)
     z = config.model.outputs(poses)
     return ControllerState(
-        eta=initial_filter_state(z[est], config.law.filter_init),
+        eta=initial_filter_state(z[config.estimated], config.law.filter_init),
         eta_m=initial_filter_state(config.path.jet(t)[0], config.law.filter_init),
         last_t=t - config.period,
         poses=np.array(poses, dtype=np.float64),
@@ -110,54 +139,47 @@ def step(
     config: ControllerConfig, state: ControllerState, t: float, poses: FloatArray
 ) -> tuple[ControllerState, ControllerOutput]:
     """One frame: measured ``poses (n, 3)`` (NaN rows: not seen) at time ``t`` (s)."""
-    law, formation, model = config.law, config.formation, config.model
-    n = formation.n
+    law, model = config.law, config.model
     seen = ~np.isnan(poses[:, 0])
-    if not seen.any():
+    everyone = bool(np.logical_and.reduce(seen))
+    if not everyone and not np.logical_or.reduce(seen):
+        n = poses.shape[0]
+        phi, phi_m = config.no_estimate
+        wheels = _wheels(model, state.command)
         held = np.ones(n, dtype=bool)
-        out = _output(config, state.command, np.zeros((n, 2)), np.full((n, 2), np.nan), held)
-        return state, out
-    measured = np.where(seen[:, None], poses, state.poses)
+        return state, ControllerOutput(
+            state.command, wheels, np.zeros((n, 2)), phi, phi_m, np.zeros(n, bool), held
+        )
+    measured = poses if everyone else np.where(seen[:, None], poses, state.poses)
     m, dm, _ = config.path.jet(t)
     z = model.outputs(measured)
-    elapsed = t - state.last_t
     eta, eta_m = state.eta, state.eta_m
-    phi = np.full((n, 2), np.nan)
-    phi_m = np.full(2, np.nan)
     if law.approximate:
-        est = law.estimated_robots(formation)
-        tau = float(law.tau) if law.tau is not None else 0.0
-        eta, phi_est = filter_step(eta, z[est], elapsed, tau)
-        eta_m, phi_m = filter_step(eta_m, m, elapsed, tau)
+        elapsed = t - state.last_t
+        est = config.estimated
+        eta, phi_est = filter_step(eta, z[est], elapsed, config.tau)
+        eta_m, phi_m = filter_step(eta_m, m, elapsed, config.tau)
+        phi = np.full(z.shape, np.nan)
         phi[est] = phi_est
-    v_path = phi_m if law.approximate else dm
-    v_robots = np.nan_to_num(phi) if law.name == "gamma2" and law.approximate else None
-    u_bar = control(law, formation, z, m, v_path, v_robots)
-    u_bar = u_bar + avoidance(z, config.avoidance_radius, config.avoidance_gain)
+        v_path = phi_m
+    else:
+        phi, phi_m = config.no_estimate
+        v_path = dm
+    v_robots = np.nan_to_num(phi) if config.shares_estimates else None
+    u_bar = control(law, config.formation, z, m, v_path, v_robots)
+    if config.avoidance_radius > 0:  # the term is zero when off
+        u_bar = u_bar + avoidance(z, config.avoidance_radius, config.avoidance_gain)
     command, saturated = model.command(measured, u_bar)
-    command = np.where(seen[:, None], command, state.command)
+    if not everyone:
+        command = np.where(seen[:, None], command, state.command)
+        saturated = saturated & seen
     new = ControllerState(eta, eta_m, t, measured, command)
-    out = _output(config, command, u_bar, phi, ~seen, phi_m, saturated & seen)
+    out = ControllerOutput(command, _wheels(model, command), u_bar, phi, phi_m, saturated, ~seen)
     return new, out
 
 
-def _output(
-    config: ControllerConfig,
-    command: FloatArray,
-    u_bar: FloatArray,
-    phi: FloatArray,
-    held: BoolArray,
-    phi_m: FloatArray | None = None,
-    saturated: BoolArray | None = None,
-) -> ControllerOutput:
-    model = config.model
-    wheels = model.wheels(command) * model.wheel_radius
-    return ControllerOutput(
-        command=command,
-        wheels=wheels,
-        u_bar=u_bar,
-        phi=phi,
-        phi_m=np.full(2, np.nan) if phi_m is None else phi_m,
-        saturated=np.zeros(command.shape[0], bool) if saturated is None else saturated,
-        held=held,
-    )
+def _wheels(model: UnicycleModel, command: FloatArray) -> FloatArray:
+    """Wheel rim speeds (m/s) of ``[v, w]`` commands."""
+    wheels = model.wheels(command)
+    wheels *= model.wheel_radius
+    return wheels

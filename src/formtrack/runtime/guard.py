@@ -14,10 +14,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
-from formtrack._types import FloatArray
+from formtrack._types import FloatArray, IntArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,37 +54,52 @@ def check_frame(
     l : offset of the controlled point (m)
     """
     unseen = t - last_seen
-    worst = int(np.argmax(unseen))
+    worst = int(unseen.argmax())
     if unseen[worst] > limits.watchdog_timeout:
         return (
             f"watchdog: robot {worst + 1} not seen for {unseen[worst]:.3f} s "
             f"(live.safety.watchdog_timeout {limits.watchdog_timeout:g} s)"
         )
-    seen = np.flatnonzero(~np.isnan(poses[:, 0]))
-    p = poses[seen]
-    if limits.arena is not None and seen.size:
-        alpha = p[:, :2] + l * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=-1)
+    # Quick tests first (a few numpy calls); the offender is looked for only on a stop.
+    seen = ~np.isnan(poses[:, 0])
+    rows = np.arange(poses.shape[0]) if np.logical_and.reduce(seen) else np.flatnonzero(seen)
+    p = poses[rows]
+    if limits.arena is not None and rows.size:
+        rear = p[:, :2]
+        alpha = np.empty_like(rear)
+        np.add(rear[:, 0], l * np.cos(p[:, 2]), out=alpha[:, 0])
+        np.add(rear[:, 1], l * np.sin(p[:, 2]), out=alpha[:, 1])
         lo, hi = limits.arena
-        for pts in (p[:, :2], alpha):
-            out = np.flatnonzero(np.any((pts < lo) | (pts > hi), axis=1))
-            if out.size:
-                i = out[0]
-                return (
-                    f"arena: robot {seen[i] + 1} at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) left "
-                    f"live.safety.arena [[{lo[0]:g}, {lo[1]:g}], [{hi[0]:g}, {hi[1]:g}]]"
-                )
-    if limits.min_distance > 0 and seen.size > 1:
-        diff = p[:, None, :2] - p[None, :, :2]
-        d = np.hypot(diff[..., 0], diff[..., 1])
-        np.fill_diagonal(d, np.inf)
-        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-        if d[i, j] < limits.min_distance:
-            a, b = sorted((int(seen[i]) + 1, int(seen[j]) + 1))
+        if (np.minimum(rear.min(0), alpha.min(0)) < lo).any() or (
+            np.maximum(rear.max(0), alpha.max(0)) > hi
+        ).any():
+            for pts in (rear, alpha):
+                out = np.flatnonzero(np.any((pts < lo) | (pts > hi), axis=1))
+                if out.size:
+                    i = out[0]
+                    return (
+                        f"arena: robot {rows[i] + 1} at ({pts[i, 0]:.3f}, {pts[i, 1]:.3f}) left "
+                        f"live.safety.arena [[{lo[0]:g}, {lo[1]:g}], [{hi[0]:g}, {hi[1]:g}]]"
+                    )
+    if limits.min_distance > 0 and rows.size > 1:
+        i, j = _pairs(rows.size)
+        diff = p[i, :2] - p[j, :2]
+        d = np.hypot(diff[:, 0], diff[:, 1])
+        q = int(d.argmin())
+        if d[q] < limits.min_distance:
+            a, b = sorted((int(rows[i[q]]) + 1, int(rows[j[q]]) + 1))
             return (
-                f"collision risk: robots {a} and {b} are {d[i, j]:.3f} m apart "
+                f"collision risk: robots {a} and {b} are {d[q]:.3f} m apart "
                 f"(live.safety.min_distance {limits.min_distance:g} m)"
             )
     return None
+
+
+@cache
+def _pairs(n: int) -> tuple[IntArray, IntArray]:
+    """Rows ``(i, j)`` of every pair ``i < j`` of ``n`` robots."""
+    i, j = np.triu_indices(n, 1)
+    return i, j
 
 
 class StallWatchdog:

@@ -42,6 +42,9 @@ class Frame:
 class SourceInfo:
     """What a pose source learnt about its last frame (for timing and logs).
 
+    One record per source, updated in place frame after frame (nothing is allocated for it
+    in the loop).
+
     Parameters
     ----------
     available : clock time (s) at which the last frame reached the program
@@ -50,6 +53,8 @@ class SourceInfo:
     index : the frame's number
     dropped : frames lost so far (counted from gaps in the frame numbers)
     detections : (k, 5) marks found: ``[u, v, x, y, diameter]`` (pixels, metres)
+    ready_ns : ``time.perf_counter_ns()`` when the frame became available: where the
+        loop's frame-to-command latency starts
     """
 
     available: float = 0.0
@@ -58,6 +63,7 @@ class SourceInfo:
     index: int = 0
     dropped: int = 0
     detections: FloatArray = field(default_factory=lambda: np.zeros((0, 5)))
+    ready_ns: int = 0
 
 
 class FrameSource(Protocol):

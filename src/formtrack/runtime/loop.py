@@ -16,6 +16,8 @@ error), every robot is stopped first, then the log is closed. The result holds t
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
 import threading
 import time
@@ -58,6 +60,8 @@ class LoopSettings:
     deadlines : the per-stage budgets
     flush_interval : longest time a log line stays unflushed (s)
     start_timeout : every robot must have been seen this long after the first frame (s)
+    priority : run the loop's thread at this real-time (``SCHED_FIFO``) priority, 1-99
+        (Linux; needs root, ``CAP_SYS_NICE`` or an ``ulimit -r`` allowance), or None
     """
 
     duration: float
@@ -65,6 +69,7 @@ class LoopSettings:
     deadlines: Deadlines = field(default_factory=Deadlines)
     flush_interval: float = 0.2
     start_timeout: float = 1.0
+    priority: int | None = None
 
 
 class StopRequest:
@@ -126,7 +131,9 @@ class LiveResult:
 
 
 @dataclass
-class _Record:
+class Record:
+    """What the loop keeps of every controlled frame, for the run's :class:`Trajectory`."""
+
     t: list[float] = field(default_factory=list)
     poses: list[FloatArray] = field(default_factory=list)
     seen: list[FloatArray] = field(default_factory=list)
@@ -184,11 +191,12 @@ def run_live(
             log.event("stop_failed", error=str(exc))
 
     watchdog = StallWatchdog(settings.limits.stall_timeout, halt)
-    rec = _Record()
+    rec = Record()
     error: FormtrackError | None = None
     try:
         watchdog.start()
-        _loop(config, source, link, settings, stop, watchdog, log, rec, truth, on_frame)
+        with real_time_priority(settings.priority), garbage_collected_in_slack():
+            _loop(config, source, link, settings, stop, watchdog, log, rec, truth, on_frame)
     except SafetyStop as exc:
         stop.set(str(exc))
         error = exc
@@ -211,11 +219,74 @@ def run_live(
     reason = stop.reason or "completed"
     if watchdog.fired is not None and error is None:
         error = SafetyStop(watchdog.fired)
-    traj = _trajectory(config, rec, meta)
-    timing = _timing(rec, source, reason)
+    traj = record_trajectory(config, rec, meta)
+    timing = record_timing(rec, int(source.info.dropped), reason)
     log.event("stop", rec.t[-1] if rec.t else None, reason=reason, frames=rec.frames)
     log.close()
     return LiveResult(folder, traj, timing, reason, error, meta)
+
+
+@contextmanager
+def real_time_priority(priority: int | None) -> Iterator[None]:
+    """While inside, the calling thread runs under ``SCHED_FIFO`` at ``priority`` (None: as
+    it is): other programs then wait while the loop works, instead of the loop waiting for
+    them. The loop never spins (it blocks on the camera), so it cannot starve the machine.
+
+    Raises
+    ------
+    FormtrackError
+        When the system does not allow it (not Linux, or no permission).
+    """
+    if priority is None:
+        yield
+        return
+    if not hasattr(os, "sched_setscheduler"):
+        raise FormtrackError("real-time priority needs Linux (os.sched_setscheduler)")
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        raise FormtrackError(
+            f"real-time priority {priority} not permitted: run as root, give python "
+            "CAP_SYS_NICE, or allow it with an rtprio limit (ulimit -r)"
+        ) from None
+    except OSError as exc:
+        raise FormtrackError(f"real-time priority {priority}: {exc.strerror}") from None
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
+
+
+@contextmanager
+def garbage_collected_in_slack() -> Iterator[None]:
+    """While inside, the garbage collector runs only when :func:`collect_in_slack` says so.
+
+    CPython's collector runs whenever enough objects were allocated, in the middle of
+    whatever is running: a full collection of this process (numpy, scipy, pydantic loaded)
+    takes about 10 ms, ten times the loop's latency budget. So everything alive at the start
+    is frozen (:func:`gc.freeze`: never scanned again), automatic collection is off, and the
+    loop collects after the frame's commands went out. Restored on the way out.
+    """
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if enabled:
+            gc.enable()
+
+
+def collect_in_slack() -> None:
+    """Collect the generations CPython's thresholds say are due (the same schedule as the
+    automatic collector), now rather than inside the next frame."""
+    t0, t1, t2 = gc.get_threshold()
+    c0, c1, c2 = gc.get_count()
+    if c0 >= t0:
+        gc.collect(2 if c1 >= t1 and c2 >= t2 else 1 if c1 >= t1 else 0)
 
 
 def _loop(
@@ -226,7 +297,7 @@ def _loop(
     stop: StopRequest,
     watchdog: StallWatchdog,
     log: RunLog,
-    rec: _Record,
+    rec: Record,
     truth: Callable[[float], FloatArray] | None,
     on_frame: Callable[[int, float], None] | None,
 ) -> None:
@@ -247,7 +318,7 @@ def _loop(
         info = source.info
         seen = ~np.isnan(poses[:, 0])
         last_seen[seen] = t
-        c0 = time.perf_counter()
+        c0 = time.perf_counter_ns()
         if state is None:  # wait until every robot has been seen once
             first[seen] = poses[seen]
             missing = np.flatnonzero(np.isnan(first[:, 0]))
@@ -261,6 +332,7 @@ def _loop(
                 log.frame(
                     k, t, info.index, poses, np.zeros(5), False, info.dropped, info.detections
                 )
+                collect_in_slack()
                 k += 1
                 continue
             state = initial_state(config, t, first)
@@ -269,13 +341,18 @@ def _loop(
         reason = check_frame(settings.limits, t, poses, last_seen, config.model.l)
         if reason is not None:
             raise SafetyStop(reason)
-        c1 = time.perf_counter()
+        c1 = time.perf_counter_ns()
         link.send(out.wheels)
-        c2 = time.perf_counter()
-        stages = np.array([info.capture_s, info.track_s, c1 - c0, c2 - c1])
-        latency = info.track_s + (c2 - c0)
+        c2 = time.perf_counter_ns()
+        # From the frame's arrival to the last command written (tracking, the loop's own
+        # book-keeping, control and sending).
+        latency = (c2 - info.ready_ns) * 1e-9
+        control_s, send_s = (c1 - c0) * 1e-9, (c2 - c1) * 1e-9
+        stages = np.array([info.capture_s, info.track_s, control_s, send_s])
         miss = (
-            bool(info.track_s > dl.track or c1 - c0 > dl.control or c2 - c1 > dl.send)
+            info.track_s > dl.track
+            or control_s > dl.control
+            or send_s > dl.send
             or latency > dl.total
         )
         rec.t.append(t)
@@ -298,12 +375,16 @@ def _loop(
         log.flush_if_due()
         if on_frame is not None:
             on_frame(k, t)
+        collect_in_slack()
         k += 1
         if t >= settings.duration - 1e-9:
             stop.set("completed")
 
 
-def _trajectory(config: ControllerConfig, rec: _Record, meta: dict[str, Any]) -> Trajectory | None:
+def record_trajectory(
+    config: ControllerConfig, rec: Record, meta: dict[str, Any]
+) -> Trajectory | None:
+    """The run's :class:`Trajectory` (the simulator's record), or None without a frame."""
     if not rec.t:
         return None
     t = np.array(rec.t)
@@ -344,7 +425,9 @@ def _trajectory(config: ControllerConfig, rec: _Record, meta: dict[str, Any]) ->
     )
 
 
-def _timing(rec: _Record, source: PoseSource, reason: str) -> dict[str, Any]:
+def record_timing(rec: Record, dropped: int, reason: str) -> dict[str, Any]:
+    """The run's ``timing``: frames, latency and stage percentiles (ms), deadline misses,
+    ``dropped`` frames and the stop reason."""
     lat = np.array(rec.latency) * 1e3
     stages = np.stack(rec.stages) * 1e3 if rec.stages else np.zeros((0, 4))
 
@@ -357,7 +440,7 @@ def _timing(rec: _Record, source: PoseSource, reason: str) -> dict[str, Any]:
         "latency_ms_p99": q(lat, 0.99),
         "latency_ms_max": float(lat.max()) if lat.size else None,
         "deadline_misses": rec.misses,
-        "dropped_frames": int(source.info.dropped),
+        "dropped_frames": dropped,
         "stop_reason": reason,
     }
     for j, name in enumerate(("capture", "track", "control", "send")):

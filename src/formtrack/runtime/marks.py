@@ -2,8 +2,9 @@
 
 Two steps, both OpenCV plus a little linear algebra:
 
-* :func:`find_blobs`: threshold the frame and take the outer contours (cv2.findContours) to
-  get rough centres: the whole-frame search, needed only to acquire robots;
+* :func:`find_blobs`: threshold the frame (or a sample of every 4th pixel of it) and take the
+  outer contours (cv2.findContours) to get rough centres: the whole-frame search, needed
+  only to acquire robots;
 * :func:`measure`: for windows of one size around rough centres, the intensity-weighted
   centroid (image moments of ``max(I - low, 0)``) and the mark's area in pixels
   (``sum / peak``, which blur and exposure leave nearly unchanged), all windows at once
@@ -43,29 +44,60 @@ class Measured:
     ok: BoolArray
 
 
-def find_blobs(image: UInt8Array, threshold: int) -> FloatArray:
-    """Rough centres ``(k, 2)`` (pixels) of the bright blobs of ``image``."""
+def find_blobs(
+    image: UInt8Array, threshold: int, step: int = 1, labels: bool = False
+) -> FloatArray:
+    """Rough centres ``(k, 2)`` (pixels) of the bright blobs of ``image``: their bounding
+    boxes' centres.
+
+    With ``step`` > 1 the frame is first sampled every ``step`` pixels (a blob of diameter
+    ``d`` holds a sample when ``d > step * sqrt(2)``): ``step`` = 4 does a sixteenth of the
+    work, and the centres, good to about ``step`` pixels, are for :func:`measure` to refine
+    at full resolution. Blobs closer than ``step`` pixels may merge.
+
+    The blobs are the outer contours (``cv2.findContours``), or with ``labels`` the
+    connected components (``cv2.connectedComponentsWithStats``): the same boxes, but one
+    labelling pass costs more than a few contours and less than many (each contour is a
+    Python object), so the tracker labels when it looks for many robots.
+    """
     cv2 = _cv2()
-    _, binary = cv2.threshold(image, threshold, 255, cv2.THRESH_BINARY)
+    small = image if step == 1 else np.ascontiguousarray(image[::step, ::step])
+    _, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
+    if labels:
+        _, _, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+            binary, 8, cv2.CV_32S, cv2.CCL_BBDT
+        )
+        box = np.asarray(stats[1:, :4], dtype=np.float64)  # x, y, width, height; 0: floor
+        return (box[:, :2] + (box[:, 2:] - 1) / 2) * step
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return np.zeros((0, 2))
-    rects = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64)
-    return rects[:, :2] + (rects[:, 2:] - 1) / 2
+    # Bounding boxes of all contours at once (a boundingRect per contour costs a call each).
+    sizes = np.fromiter(map(len, contours), np.intp, len(contours))
+    points = np.concatenate(contours).reshape(-1, 2)
+    starts = np.zeros(sizes.shape[0], np.intp)
+    np.cumsum(sizes[:-1], out=starts[1:])
+    lo = np.minimum.reduceat(points, starts)
+    hi = np.maximum.reduceat(points, starts)
+    return np.asarray((lo + hi) * (step / 2), dtype=np.float64)
 
 
 @cache
 def _basis(size: int) -> Any:
-    """``(size^2, 4)`` float32 columns: 1, u, v and the window's border ring."""
+    """``(4, size^2)`` float32 rows: 1, u, v and the window's border ring."""
     v, u = np.mgrid[0:size, 0:size].astype(np.float32)
     ring = np.zeros((size, size), np.float32)
     ring[[0, -1], :] = 1
     ring[:, [0, -1]] = 1
-    return np.stack([np.ones_like(u), u, v, ring], axis=-1).reshape(-1, 4)
+    return np.stack([np.ones_like(u), u, v, ring]).reshape(4, -1)
 
 
 def measure(image: UInt8Array, centres: FloatArray, half: int, low: int) -> Measured:
     """Measure the marks in windows of side ``2 half + 1`` around ``centres (k, 2)``.
+
+    All windows at once, in a dozen calls whatever their number: one gather through a
+    strided view of the frame, one saturating subtraction for the weights, one matrix product
+    for the moments.
 
     Parameters
     ----------
@@ -79,21 +111,22 @@ def measure(image: UInt8Array, centres: FloatArray, half: int, low: int) -> Meas
     h, w = image.shape
     if k == 0 or h < size or w < size:
         return Measured(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=bool))
-    corner = np.rint(centres).astype(np.intp) - half
-    u0 = np.clip(corner[:, 0], 0, w - size)
-    v0 = np.clip(corner[:, 1], 0, h - size)
+    corner = np.rint(centres).astype(np.intp)
+    corner -= half
+    np.maximum(corner, 0, out=corner)
+    np.minimum(corner, (w - size, h - size), out=corner)
+    image = np.ascontiguousarray(image)
     s0, s1 = image.strides
-    view = np.lib.stride_tricks.as_strided(
-        image, (h - size + 1, w - size + 1, size, size), (s0, s1, s0, s1), writeable=False
+    view = np.ndarray(  # every window of the frame (a view: nothing copied)
+        (h - size + 1, w - size + 1, size, size), np.uint8, image, 0, (s0, s1, s0, s1)
     )
-    weights = view[v0, u0].reshape(k, size * size).astype(np.float32)
-    weights -= np.float32(low)
-    np.maximum(weights, 0, out=weights)
-    moments = (weights @ _basis(size)).astype(np.float64)
-    mass = moments[:, 0]
-    peak = weights.max(axis=1).astype(np.float64)
+    pixels = view[corner[:, 1], corner[:, 0]].reshape(k, size * size)
+    levels = _cv2().subtract(pixels, low)  # max(I - low, 0): uint8 arithmetic saturates
+    moments = _basis(size) @ levels.astype(np.float32).T  # (4, k): mass, sum u, sum v, ring
+    mass = moments[0].astype(np.float64)
     safe = np.maximum(mass, 1e-9)
-    uv = np.column_stack([u0 + moments[:, 1] / safe, v0 + moments[:, 2] / safe])
+    uv = (moments[1:3] / safe).T + corner
+    peak = np.maximum.reduce(levels, axis=1).astype(np.float64)  # the brightest pixel's
     area = mass / np.maximum(peak, 1e-9)
-    ok = (mass > 0) & (moments[:, 3] <= 1e-3 * safe)
+    ok = (mass > 0) & (moments[3] <= 1e-3 * safe)
     return Measured(uv, area, ok)

@@ -5,7 +5,9 @@
 * :func:`hardware_rig`: the configured camera, the calibration and one Create link per
   serial port;
 * :func:`emulated_rig` (``--emulate``): emulated Creates on pseudo-terminals driven through
-  the real serial driver, filmed by the synthetic camera through the real tracker.
+  the real serial driver, filmed by the synthetic camera through the real tracker; in real
+  time the emulated hardware runs in a process of its own
+  (:class:`~formtrack.runtime.testbed.Testbed`), as a lab's camera and robots would.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from formtrack.runtime.loop import Deadlines, LoopSettings
 from formtrack.runtime.serial_link import SerialFleet
 from formtrack.runtime.source import CameraPoseSource
 from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.testbed import Testbed, TestbedSpec
 from formtrack.runtime.tracker import Tracker, TrackerParams
 from formtrack.runtime.world import World
 from formtrack.scenario import LiveSpec, Scenario, UnicycleRobotsSpec
@@ -122,8 +125,9 @@ class Rig:
     source, link : the loop's pose source and robot link
     clock : the clock they share
     calibration : the camera's calibration
-    fleet : the emulated robots (None on hardware)
-    world : the emulated robots' true state (None on hardware)
+    fleet : the emulated robots, in this process (None on hardware)
+    world : the emulated robots' true state, in this process (None on hardware)
+    testbed : the emulated robots and camera in their own process (None otherwise)
     """
 
     source: PoseSource
@@ -132,9 +136,12 @@ class Rig:
     calibration: Calibration | None = None
     fleet: EmulatedFleet | None = None
     world: World | None = None
+    testbed: Testbed | None = None
 
     def truth(self, t: float) -> FloatArray:
-        """The emulated robots' true poses at clock time ``t``."""
+        """The emulated robots' true poses at clock time ``t`` (the last frame's time)."""
+        if self.testbed is not None:
+            return self.testbed.truth(t)
         if self.world is None:
             raise FormtrackError("only an emulated rig knows the true poses")
         return self.world.poses_at(t)
@@ -147,6 +154,8 @@ class Rig:
             self.source.close()
             if self.fleet is not None:
                 self.fleet.close()
+            if self.testbed is not None:
+                self.testbed.close()
 
 
 def hardware_rig(scenario: Scenario, base: Path | None = None) -> Rig:
@@ -227,6 +236,7 @@ def emulated_rig(
     *,
     extent: npt.ArrayLike | None = None,
     clock: Clock | None = None,
+    separate_process: bool | None = None,
 ) -> Rig:
     """Emulated Creates on ptys (the real serial driver talks to them), the synthetic camera
     and the real tracker, for ``scenario`` (``live.emulate`` sets the camera and faults).
@@ -237,53 +247,87 @@ def emulated_rig(
     folder : the run folder (``link.log`` and ``calibration.yaml`` go there)
     extent : (2, 2) bounding box of the planned run, to frame the camera's view
     clock : default real time; a :class:`VirtualClock` gives a lock-step run
+    separate_process : run the emulated robots and camera in a child process
+        (:class:`~formtrack.runtime.testbed.Testbed`); default: yes in real time, and a
+        lock-step run (which shares its virtual clock) always runs in this process
     """
     live = live_spec(scenario)
     emu = live.emulate
     model = live_model(scenario)
     clock = RealClock() if clock is None else clock
+    lockstep = isinstance(clock, VirtualClock)
+    if separate_process is None:
+        separate_process = not lockstep
+    if separate_process and lockstep:
+        raise FormtrackError("a lock-step (virtual clock) rig cannot run in a separate process")
     folder.mkdir(parents=True, exist_ok=True)
-    t0 = clock.now()
-    world = World(scenario.initial_states(), model.axle_length, t0)
-    fleet = EmulatedFleet(
-        world,
-        clock,
-        folder,
-        origin=t0,
-        model=live.robots.model,
-        update_period=emu.update_period,
-        axle_length=model.axle_length,
-        flush_interval=live.log_flush,
+    geometry = CameraGeometry.overhead(
+        planned_view(scenario, extent),
+        (emu.resolution[0], emu.resolution[1]),
+        emu.height,
+        emu.tilt,
+        emu.distortion,
     )
-    try:
-        geometry = CameraGeometry.overhead(
-            planned_view(scenario, extent),
-            (emu.resolution[0], emu.resolution[1]),
-            emu.height,
-            emu.tilt,
-            emu.distortion,
+    tr = live.tracker
+    camera_options: dict[str, Any] = {
+        "offset": model.l,
+        "rear_diameter": tr.rear_diameter,
+        "front_diameter": tr.front_diameter,
+        "blur": emu.blur,
+        "noise": emu.noise,
+        "exposure": emu.exposure,
+        "seed": emu.seed,
+    }
+    testbed: Testbed | None = None
+    fleet: EmulatedFleet | None = None
+    world: World | None = None
+    camera: Any
+    if separate_process:
+        testbed = Testbed(
+            TestbedSpec(
+                poses=scenario.initial_states(),
+                axle_length=model.axle_length,
+                geometry=geometry,
+                fps=frame_rate(scenario),
+                folder=folder,
+                model=live.robots.model,
+                update_period=emu.update_period,
+                flush_interval=live.log_flush,
+                hide=[(f.robot - 1, f.at, f.until) for f in emu.faults if f.type == "hide"],
+                unplug=[(f.robot - 1, f.at) for f in emu.faults if f.type == "unplug"],
+                **camera_options,
+            )
         )
-        tr = live.tracker
+        camera, ports = testbed.camera, testbed.ports
+    else:
+        t0 = clock.now()
+        world = World(scenario.initial_states(), model.axle_length, t0)
+        fleet = EmulatedFleet(
+            world,
+            clock,
+            folder,
+            origin=t0,
+            model=live.robots.model,
+            update_period=emu.update_period,
+            axle_length=model.axle_length,
+            flush_interval=live.log_flush,
+        )
         camera = SyntheticCamera(
             world,
             clock,
             geometry,
             frame_rate(scenario),
-            offset=model.l,
-            rear_diameter=tr.rear_diameter,
-            front_diameter=tr.front_diameter,
-            blur=emu.blur,
-            noise=emu.noise,
-            exposure=emu.exposure,
-            seed=emu.seed,
             hidden=_occlusions(scenario),
             events=[
                 (f.at, functools.partial(fleet.unplug, f.robot - 1))
                 for f in emu.faults
                 if f.type == "unplug"
             ],
+            **camera_options,
         )
-        calibration = camera.calibration
+        ports = fleet.ports
+    try:
+        calibration = geometry.calibration()
         image_points, world_points = geometry.calibration_points()
         (folder / "calibration.yaml").write_text(
             yaml.safe_dump(calibration.to_dict(image_points, world_points), sort_keys=False),
@@ -292,7 +336,7 @@ def emulated_rig(
         tracker = Tracker(calibration, tracker_params(scenario), scenario.n_robots)
         source = CameraPoseSource(camera, tracker, scenario.initial_states())
         serial_fleet = SerialFleet.open(
-            fleet.ports,
+            ports,
             model=live.robots.model,
             baud=live.robots.baud,
             mode=live.robots.mode,
@@ -301,12 +345,15 @@ def emulated_rig(
             clock=clock,
         )
     except BaseException:
-        fleet.close()
+        if fleet is not None:
+            fleet.close()
+        if testbed is not None:
+            testbed.close()
         raise
-    if isinstance(clock, VirtualClock):
+    if isinstance(clock, VirtualClock) and fleet is not None:
         for emulated, port_link in zip(fleet.robots, serial_fleet.links, strict=True):
             clock.add_sync(_sync(emulated, port_link))
-    return Rig(source, serial_fleet, clock, calibration, fleet, world)
+    return Rig(source, serial_fleet, clock, calibration, fleet, world, testbed)
 
 
 def _sync(emulated: Any, port_link: Any) -> Any:

@@ -11,6 +11,7 @@ has passed; a stop always goes out, after waiting out the period if it must.
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 from typing import Any, NoReturn
 
@@ -72,6 +73,7 @@ class CreateLink:
         self._reply_timeout, self._write_timeout = reply_timeout, write_timeout
         self._clock: Clock = RealClock() if clock is None else clock
         self._serial: Any = None
+        self._fd: int | None = None
         self._last_sent = -np.inf
         self._pending: tuple[int, int] | None = None
         self.bytes_written = 0
@@ -99,6 +101,8 @@ class CreateLink:
                 f"robot {self.robot + 1}: cannot open serial port {self.port} ({_reason(exc)})"
             ) from None
         self.alive = True
+        fd = getattr(self._serial, "fd", None)
+        self._fd = fd if isinstance(fd, int) and _nonblocking(fd) else None
         self._write(oi.start())
         self._clock.sleep_until(self._clock.now() + 0.02)  # the OI needs a moment after Start
         self._write(oi.mode(self.mode))
@@ -154,6 +158,7 @@ class CreateLink:
     def close_port(self) -> None:
         """Close the port without talking to the robot."""
         self.alive = False
+        self._fd = None
         if self._serial is not None:
             with contextlib.suppress(OSError):
                 self._serial.close()
@@ -179,7 +184,17 @@ class CreateLink:
             raise RobotLinkError(f"{self.name}: link is closed")
         serial = _serial_module()
         try:
-            self._serial.write(data)
+            # pyserial's write with a write timeout costs a select() after every write, even
+            # when the kernel took every byte; on a POSIX port the bytes go to its (non-
+            # blocking) descriptor first, and only what the kernel did not take goes through
+            # pyserial, timeout included.
+            sent = 0
+            fd = self._fd
+            if fd is not None:
+                with contextlib.suppress(BlockingIOError):
+                    sent = os.write(fd, data)
+            if sent < len(data):
+                self._serial.write(data[sent:])
         except (serial.SerialException, OSError) as exc:
             self._fail(exc)
         self.bytes_written += len(data)
@@ -187,6 +202,18 @@ class CreateLink:
     def _fail(self, exc: BaseException) -> NoReturn:
         self.close_port()
         raise RobotLinkError(f"{self.name}: link lost ({_reason(exc)})") from None
+
+
+def _nonblocking(fd: int) -> bool:
+    """True when writes to ``fd`` never block (pyserial opens POSIX ports so)."""
+    try:
+        import fcntl  # POSIX only
+    except ImportError:
+        return False
+    try:
+        return bool(fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_NONBLOCK)
+    except OSError:
+        return False
 
 
 def _reason(exc: BaseException) -> str:
@@ -244,7 +271,7 @@ class SerialFleet:
 
     def send(self, wheels: FloatArray) -> None:
         """Wheel rim speeds ``(n, 2)`` ``[right, left]`` (m/s), as whole mm/s."""
-        mm = np.asarray(wheels, dtype=np.float64) * 1000.0
+        mm = (np.asarray(wheels, dtype=np.float64) * 1000.0).tolist()
         with self._lock:
             if self.halted:
                 return

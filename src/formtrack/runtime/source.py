@@ -30,6 +30,7 @@ class CameraPoseSource:
 
     def __init__(self, camera: FrameSource, tracker: Tracker, initial: FloatArray | None) -> None:
         self.camera, self.tracker = camera, tracker
+        tracker.warm_up()
         self.n_robots = tracker.n
         self.state: TrackState = tracker.initial_state(initial)
         self.info = SourceInfo()
@@ -38,22 +39,22 @@ class CameraPoseSource:
 
     def read(self) -> tuple[float, FloatArray]:
         """The next frame's time (s) and the poses found in it."""
-        start = time.perf_counter()
+        start = time.perf_counter_ns()
         frame = self.camera.read()
-        got = time.perf_counter()
+        got = time.perf_counter_ns()
         self.state, result = self.tracker.step(self.state, frame.image, frame.t)
-        done = time.perf_counter()
+        done = time.perf_counter_ns()
         gap = 0 if self._last_index is None else frame.index - self._last_index - 1
         self._last_index = frame.index
-        self.searches += int(result.searched)
-        self.info = SourceInfo(
-            available=frame.available,
-            capture_s=got - start,
-            track_s=done - got,
-            index=frame.index,
-            dropped=self.info.dropped + max(gap, 0),
-            detections=result.detections,
-        )
+        self.searches += result.searched
+        info = self.info
+        info.available = frame.available
+        info.capture_s = (got - start) * 1e-9
+        info.track_s = (done - got) * 1e-9
+        info.index = frame.index
+        info.dropped += max(gap, 0)
+        info.detections = result.detections
+        info.ready_ns = got
         return frame.t, result.poses
 
     def close(self) -> None:
@@ -97,9 +98,13 @@ class WorldPoseSource:
 
     def read(self) -> tuple[float, FloatArray]:
         """Wait for the next frame time; measure the poses then."""
+        start = time.perf_counter_ns()
         k, t = self.pacer.wait()
         poses = measure_poses(self.world.poses_at(t), self.offset, self.sensing, self._rng)
-        self.info = SourceInfo(available=self.clock.now(), index=k, dropped=self.pacer.dropped)
+        info = self.info
+        info.available, info.index, info.dropped = self.clock.now(), k, self.pacer.dropped
+        info.ready_ns = time.perf_counter_ns()
+        info.capture_s = (info.ready_ns - start) * 1e-9
         return t, poses
 
     def close(self) -> None:

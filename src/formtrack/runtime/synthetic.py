@@ -126,6 +126,10 @@ class SyntheticCamera:
     events : ``(run time, action)`` pairs, each action called before the first frame at or
         after its time (emulated faults such as an unplugged link)
     t0 : clock time of frame 0 (default: the first frame's)
+
+    Attributes
+    ----------
+    truth : (n, 3) the true poses filmed in the last frame read (NaN before the first)
     """
 
     def __init__(
@@ -169,32 +173,41 @@ class SyntheticCamera:
         )
         self._noise = noise_bank
         self._base = np.clip(exposure * FLOOR + noise_bank, 0, 255).astype(np.uint8)
+        self.truth: FloatArray = np.full((world.n_robots, 3), np.nan)
 
     @property
     def calibration(self) -> Calibration:
         """The camera's exact calibration."""
         return self.geometry.calibration()
 
-    def read(self) -> Frame:
-        """Wait for the next frame time, then film the world as it is then."""
+    def read(self, out: UInt8Array | None = None) -> Frame:
+        """Wait for the next frame time, then film the world as it is then (into ``out``,
+        an ``(h, w)`` uint8 buffer, if given)."""
         k, t = self.pacer.wait()
         while self.events and self.events[0][0] <= t - self.pacer.t0:
             self.events.pop(0)[1]()
         poses = self.world.poses_at(t)
+        self.truth = poses
         visible = np.ones(poses.shape[0], dtype=bool)
         if self.hidden is not None:
             visible = ~self.hidden(t - self.pacer.t0)
-        return Frame(t, self.render(poses, visible), k, self.clock.now())
+        return Frame(t, self.render(poses, visible, out), k, self.clock.now())
 
     def close(self) -> None:
         """Nothing to release."""
 
-    def render(self, poses: FloatArray, visible: BoolArray | None = None) -> UInt8Array:
-        """The ``(h, w)`` uint8 frame of robots at ``poses (n, 3)``."""
+    def render(
+        self, poses: FloatArray, visible: BoolArray | None = None, out: UInt8Array | None = None
+    ) -> UInt8Array:
+        """The ``(h, w)`` uint8 frame of robots at ``poses (n, 3)`` (written into ``out`` if
+        given)."""
         w, h = self.geometry.resolution
         b = int(self._rng.integers(self._base.shape[0]))
         oy, ox = (int(x) for x in self._rng.integers(0, self._pad + 1, 2))
-        img: UInt8Array = self._base[b, oy : oy + h, ox : ox + w].copy()
+        background = self._base[b, oy : oy + h, ox : ox + w]
+        img: UInt8Array = background.copy() if out is None else out
+        if out is not None:
+            np.copyto(img, background)
         noise = self._noise[b, oy : oy + h, ox : ox + w]
         show = np.ones(poses.shape[0], bool) if visible is None else np.asarray(visible, bool)
         p = poses[show]

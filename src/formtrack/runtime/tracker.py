@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
 
 from formtrack._types import BoolArray, FloatArray
 from formtrack.runtime.calibration import Calibration
@@ -35,7 +37,10 @@ from formtrack.runtime.marks import find_blobs, measure
 #: Largest speed a robot's marks can move (m/s): the Create's 0.5 m/s.
 MAX_SPEED = 0.5
 _BIG = 1e9
+# ufunc reductions: ndarray.all() and friends go through a Python wrapper first
+_ALL = np.logical_and.reduce
 _CELL = 16  # pixels per cell of the pixel-size map
+_LABEL_FROM = 20  # robots from which labelling finds the blobs faster than contours
 
 
 @dataclass(frozen=True)
@@ -64,8 +69,7 @@ class TrackerParams:
     max_step: float = 0.01
 
 
-@dataclass(frozen=True, eq=False)
-class TrackState:
+class TrackState(NamedTuple):
     """The tracker's memory.
 
     Parameters
@@ -80,8 +84,7 @@ class TrackState:
     last_seen: FloatArray
 
 
-@dataclass(frozen=True, eq=False)
-class TrackResult:
+class TrackResult(NamedTuple):
     """One frame's output.
 
     Parameters
@@ -98,6 +101,17 @@ class TrackResult:
     searched: bool
 
 
+class _Windows(NamedTuple):
+    """Robots measured in their tracking windows: ``good (r,)``, rear points ``(r, 2)``,
+    headings ``(r,)``, mark pixels ``(2 r, 2)``, detections ``(2 r, 5)``."""
+
+    good: BoolArray
+    rear: FloatArray
+    heading: FloatArray
+    uv: FloatArray
+    detections: FloatArray
+
+
 class Tracker:
     """Mark tracker for ``n`` robots seen through ``calibration``."""
 
@@ -107,8 +121,30 @@ class Tracker:
         self.split = 0.5 * (params.rear_diameter + params.front_diameter)
         self.tolerance = params.pair_tolerance * params.offset
         self._size_map = self._pixel_size_map()
+        self._last_cell = (self._size_map.shape[1] - 1, self._size_map.shape[0] - 1)
+        finest, coarsest = float(self._size_map.min()), float(self._size_map.max())
         reach = 1.2 * params.rear_diameter / 2 + params.max_step
-        self.half = math.ceil(reach / float(self._size_map.min())) + 4
+        self.half = math.ceil(reach / finest) + 4
+        # The search samples every `search_step`-th pixel: the front mark must hold samples
+        # with room to spare, and a rough centre that far off must leave the mark inside
+        # its measuring window.
+        smallest = params.front_diameter / coarsest
+        slack = self.half - 1.2 * params.rear_diameter / 2 / finest
+        self.search_step = 1
+        while self.search_step < 4 and (
+            2 * self.search_step * math.sqrt(2) <= smallest / 2 and 2 * self.search_step <= slack
+        ):
+            self.search_step *= 2
+
+    def warm_up(self) -> None:
+        """Run the search and the windows once on a blank frame, so that the first real frame
+        does not pay for OpenCV's, BLAS's and the allocator's first calls."""
+        w, h = self.calibration.resolution or (1024, 768)
+        blank = np.zeros((h, w), np.uint8)
+        find_blobs(blank, self.params.threshold)
+        m = measure(blank, np.array([[w / 2, h / 2], [w / 3, h / 3]]), self.half, self.low)
+        self._world(m.uv, np.ones(2))
+        linear_sum_assignment(np.ones((2, 2)))
 
     def initial_state(self, poses: FloatArray | None = None) -> TrackState:
         """The state before the first frame: ``poses (n, 3)`` are where robots should be."""
@@ -119,46 +155,60 @@ class Tracker:
         self, state: TrackState, image: UInt8Array, t: float
     ) -> tuple[TrackState, TrackResult]:
         """Find the robots in ``image`` taken at time ``t`` (s)."""
-        poses = np.full((self.n, 3), np.nan)
-        marks = np.full((self.n, 2, 2), np.nan)
-        found = np.zeros(self.n, dtype=bool)
-        detections: list[FloatArray] = []
+        n = self.n
         known = ~np.isnan(state.marks[:, 0, 0])
-        if known.any():
+        everyone = bool(_ALL(known))
+        win = self._windows(image, state.marks.reshape(-1, 2)) if everyone else None
+        if win is not None and _ALL(win.good):  # the steady state: all confirmed in windows
+            poses = np.empty((n, 3))
+            poses[:, :2] = win.rear
+            poses[:, 2] = _continuous(win.heading, state.poses[:, 2])
+            new = TrackState(poses.copy(), win.uv.reshape(n, 2, 2), np.full(n, float(t)))
+            return new, TrackResult(poses, np.ones(n, dtype=bool), win.detections, False)
+        poses = np.full((n, 3), np.nan)
+        marks = np.full((n, 2, 2), np.nan)
+        found = np.zeros(n, dtype=bool)
+        detections: list[FloatArray] = []
+        if everyone or known.any():
             rows = np.flatnonzero(known)
-            m = measure(image, state.marks[rows].reshape(-1, 2), self.half, self.low)
-            xy, diam = self._world(m.uv, m.area)
-            detections.append(np.column_stack([m.uv, xy, diam]))
-            d = diam.reshape(-1, 2)
-            ok = m.ok.reshape(-1, 2)
-            delta = xy[1::2] - xy[0::2]
-            dist = np.hypot(delta[:, 0], delta[:, 1])
-            good = (
-                ok[:, 0]
-                & ok[:, 1]
-                & (d[:, 0] > self.split)
-                & (d[:, 1] < self.split)
-                & (np.abs(dist - self.params.offset) <= self.tolerance)
-            )
+            if win is None:
+                win = self._windows(image, state.marks[rows].reshape(-1, 2))
+            good = win.good
             hit = rows[good]
-            poses[hit, :2] = xy[0::2][good]
-            poses[hit, 2] = np.arctan2(delta[good, 1], delta[good, 0])
-            marks[hit] = m.uv.reshape(-1, 2, 2)[good]
+            poses[hit, :2] = win.rear[good]
+            poses[hit, 2] = win.heading[good]
+            marks[hit] = win.uv.reshape(-1, 2, 2)[good]
             found[hit] = True
+            detections.append(win.detections)
         searched = not found.all()
         if searched:
             self._search(state, image, t, poses, marks, found, detections)
-            poses[found, 2] = _continuous(poses[found, 2], state.poses[found, 2])
-            new = TrackState(
-                np.where(found[:, None], poses, state.poses),
-                marks,
-                np.where(found, t, state.last_seen),
-            )
-        else:
-            poses[:, 2] = _continuous(poses[:, 2], state.poses[:, 2])
-            new = TrackState(poses.copy(), marks, np.full(self.n, float(t)))
+        poses[found, 2] = _continuous(poses[found, 2], state.poses[found, 2])
+        new = TrackState(
+            np.where(found[:, None], poses, state.poses),
+            marks,
+            np.where(found, t, state.last_seen),
+        )
         det = detections[0] if len(detections) == 1 else np.concatenate(detections)
         return new, TrackResult(poses, found, det, searched)
+
+    def _windows(self, image: UInt8Array, centres: FloatArray) -> _Windows:
+        """Measure each robot's [rear, front] marks in windows at ``centres (2 r, 2)``."""
+        m = measure(image, centres, self.half, self.low)
+        xy, diam = self._world(m.uv, m.area)
+        pairs = xy.reshape(-1, 2, 2)
+        delta = pairs[:, 1] - pairs[:, 0]
+        d = diam.reshape(-1, 2)
+        ok = m.ok.reshape(-1, 2)
+        good = ok[:, 0] & ok[:, 1]
+        good &= d[:, 0] > self.split
+        good &= d[:, 1] < self.split
+        good &= np.abs(np.hypot(delta[:, 0], delta[:, 1]) - self.params.offset) <= self.tolerance
+        det = np.empty((m.uv.shape[0], 5))
+        det[:, :2] = m.uv
+        det[:, 2:4] = xy
+        det[:, 4] = diam
+        return _Windows(good, pairs[:, 0], np.arctan2(delta[:, 1], delta[:, 0]), m.uv, det)
 
     # ------------------------------------------------------------------ the whole-frame search
 
@@ -173,47 +223,48 @@ class Tracker:
         detections: list[FloatArray],
     ) -> None:
         p = self.params
-        centres = find_blobs(image, p.threshold)
+        centres = find_blobs(image, p.threshold, self.search_step, self.n >= _LABEL_FROM)
         m = measure(image, centres, self.half, self.low)
         xy, diam = self._world(m.uv, m.area)
         keep = m.ok & (diam > 0.5 * p.front_diameter) & (diam < 1.5 * p.rear_diameter)
         if found.any():  # marks of the robots already confirmed are theirs
-            taken = marks[found].reshape(-1, 2)
-            near = np.hypot(*(m.uv[:, None, :] - taken[None, :, :]).transpose(2, 0, 1))
-            keep &= near.min(axis=1) > 2.0
+            keep &= cdist(m.uv, marks[found].reshape(-1, 2)).min(axis=1) > 2.0
         uv, xy, diam = m.uv[keep], xy[keep], diam[keep]
-        detections.append(np.column_stack([uv, xy, diam]))
-        rear, front = np.flatnonzero(diam > self.split), np.flatnonzero(diam <= self.split)
+        det = np.empty((uv.shape[0], 5))
+        det[:, :2], det[:, 2:4], det[:, 4] = uv, xy, diam
+        detections.append(det)
+        is_rear = diam > self.split
+        rear, front = np.flatnonzero(is_rear), np.flatnonzero(~is_rear)
         if rear.size == 0 or front.size == 0:
             return
-        dist = np.hypot(*(xy[rear][:, None, :] - xy[front][None, :, :]).transpose(2, 0, 1))
-        cost = np.abs(dist - p.offset)
-        cost = np.where(cost <= p.pair_tolerance * p.offset, cost, _BIG)
+        cost = np.abs(cdist(xy[rear], xy[front]) - p.offset)
+        cost[~(cost <= p.pair_tolerance * p.offset)] = _BIG
         ri, fi = linear_sum_assignment(cost)
         paired = cost[ri, fi] < _BIG
         ri, fi = rear[ri[paired]], front[fi[paired]]
         if ri.size == 0:
             return
-        cand = _pose(np.stack([xy[ri], xy[fi]], axis=1))
+        d = xy[fi] - xy[ri]
+        cand = np.empty((ri.size, 3))
+        cand[:, :2], cand[:, 2] = xy[ri], np.arctan2(d[:, 1], d[:, 0])
         todo = np.flatnonzero(~found)
         fresh = todo[np.isnan(state.poses[todo, 0])]
         if fresh.size:  # no idea where these robots are: number them left to right
             order = np.argsort(cand[:, 0], kind="stable")[: fresh.size]
-            poses[fresh[: order.size]] = cand[order]
-            marks[fresh[: order.size]] = np.stack([uv[ri[order]], uv[fi[order]]], axis=1)
-            found[fresh[: order.size]] = True
+            rows = fresh[: order.size]
+            poses[rows] = cand[order]
+            marks[rows, 0], marks[rows, 1] = uv[ri[order]], uv[fi[order]]
+            found[rows] = True
             return
-        last = state.poses[todo]
         since = t - state.last_seen[todo]
         gate = np.where(np.isfinite(since), p.gate + MAX_SPEED * since, p.acquire_gate)
-        dist = np.hypot(*(last[:, None, :2] - cand[None, :, :2]).transpose(2, 0, 1))
-        dist = np.where(np.isfinite(dist), dist, _BIG)
-        cost = np.where(dist <= gate[:, None], dist, _BIG)
+        cost = cdist(state.poses[todo, :2], cand[:, :2])
+        cost[~(cost <= gate[:, None])] = _BIG  # too far, or never seen (NaN)
         ti, ci = linear_sum_assignment(cost)
         hit = cost[ti, ci] < _BIG
-        rows = todo[ti[hit]]
-        poses[rows] = cand[ci[hit]]
-        marks[rows] = np.stack([uv[ri[ci[hit]]], uv[fi[ci[hit]]]], axis=1)
+        rows, ci = todo[ti[hit]], ci[hit]
+        poses[rows] = cand[ci]
+        marks[rows, 0], marks[rows, 1] = uv[ri[ci]], uv[fi[ci]]
         found[rows] = True
 
     def _world(self, uv: FloatArray, area: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -221,10 +272,10 @@ class Tracker:
         if uv.shape[0] == 0:
             return np.zeros((0, 2)), np.zeros(0)
         xy = self.calibration.to_world(uv)
-        cell = np.clip((uv * (1 / _CELL)).astype(np.intp), 0, None)
-        rows = np.minimum(cell[:, 1], self._size_map.shape[0] - 1)
-        cols = np.minimum(cell[:, 0], self._size_map.shape[1] - 1)
-        return xy, np.sqrt(area * (4 / np.pi)) * self._size_map[rows, cols]
+        cell = (uv * (1 / _CELL)).astype(np.intp)
+        np.maximum(cell, 0, out=cell)
+        np.minimum(cell, self._last_cell, out=cell)
+        return xy, np.sqrt(area * (4 / np.pi)) * self._size_map[cell[:, 1], cell[:, 0]]
 
     def _pixel_size_map(self) -> FloatArray:
         """Floor size of a pixel (m) on a grid of ``_CELL``-pixel cells over the image."""
@@ -232,12 +283,6 @@ class Tracker:
         u, v = np.meshgrid(np.arange(0, w + _CELL, _CELL), np.arange(0, h + _CELL, _CELL))
         pts = np.column_stack([u.ravel() + _CELL / 2, v.ravel() + _CELL / 2]).astype(float)
         return self.calibration.pixel_size(pts).reshape(u.shape)
-
-
-def _pose(pairs: FloatArray) -> FloatArray:
-    """``(k, 3)`` poses from ``(k, 2, 2)`` [rear, front] floor points."""
-    d = pairs[:, 1] - pairs[:, 0]
-    return np.column_stack([pairs[:, 0], np.arctan2(d[:, 1], d[:, 0])])
 
 
 def _continuous(theta: FloatArray, previous: FloatArray) -> FloatArray:

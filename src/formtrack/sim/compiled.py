@@ -8,7 +8,9 @@ rounding; what differs is how the work is laid out:
 
 * states live in ``(B, n)`` arrays per coordinate, updated in place, cache block by cache block
   over tiles of samples (temporal blocking), in parallel over members or over chunks of one
-  long chain (a pipeline; see :mod:`formtrack.sim.kernels`);
+  long chain (a pipeline; see :mod:`formtrack.sim.kernels`); many short chains (up to
+  :data:`MEMBERS_MAX_N` robots, at least :data:`MEMBERS_MIN_B` members, no records) instead
+  put the members in the vector lanes, states ``(n, B)`` (:mod:`formtrack.sim.lanes`);
 * the metrics (e_tilde, delta_tilde, the steady-state amplitude, ...) are accumulated on the
   fly, so a run needs no stored trajectory; records are kept only when asked for, on the
   output grid (``output_every``).
@@ -25,7 +27,6 @@ exact O(n) hashed-grid search); for larger fleets every ``distance_every`` sampl
 from __future__ import annotations
 
 import importlib.util
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,6 +40,8 @@ from formtrack.laws import Law
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
 from formtrack.scenario import Scenario
+from formtrack.sim import kernel_slots as ks
+from formtrack.sim import lanes
 
 #: Fraction of the horizon after which the steady-state amplitude is measured (the value of
 #: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
@@ -49,13 +52,23 @@ PAIRS_MAX_N = 16
 DEFAULT_DISTANCE_EVERY = 1000
 #: Per-robot metrics (amplitude and RMS of every robot) up to this many robots.
 PER_ROBOT_MAX_N = 100_000
-#: Robots per cache block, and samples per tile of the chain pipeline.
+#: Robots per cache block of the general tile and of the fused point-robot tile, and samples
+#: per tile of the chain pipeline (at most).
 BLOCK = 512
+POINT_BLOCK = 2048
 TILE = 32
 #: A chain this long or longer is split into chunks when the batch alone cannot use the threads.
 PIPELINE_MIN_N = 8 * BLOCK
+#: Pipeline tiles are short enough that a window holds PIPELINE_FILL x P of them (filling
+#: and draining the pipeline idles threads for P - 1 tiles), and at most TILE samples long.
+PIPELINE_FILL = 8
 #: Upper bound of the per-window work buffers (bytes).
 WINDOW_BYTES = 48 * 2**20
+#: Chains of up to this many robots, in batches of at least MEMBERS_MIN_B members, run with
+#: the members in the vector lanes (about MEMBERS_UNIT_ROBOTS robots per work unit).
+MEMBERS_MAX_N = PAIRS_MAX_N
+MEMBERS_MIN_B = 8
+MEMBERS_UNIT_ROBOTS = 1024
 
 _LAW_CODES = {"gamma1": 0, "gamma2": 1, "none": 2}
 
@@ -260,7 +273,6 @@ def simulate_batch(
     if dist_every is None:
         dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
     approx = law.approximate
-    g2approx = law.name == "gamma2" and approx
 
     previous_threads = numba.get_num_threads()
     most = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 (untyped config)
@@ -268,158 +280,104 @@ def simulate_batch(
     P = 1
     if nthreads > B and n >= PIPELINE_MIN_N:
         P = nthreads
+    # Members in the vector lanes for many short chains; else robots.
+    members = P == 1 and not record and n <= MEMBERS_MAX_N and B >= MEMBERS_MIN_B
     # Distances inside the kernel at every sample when a member is one cache block.
     pairs = 0
     if P == 1 and n <= BLOCK and dist_every == 1:
         pairs = 1 if n <= PAIRS_MAX_N else 2
+    sensor = bool(np.any(quant > 0))
+    if sensor and not np.all(quant > 0):
+        raise ValueError("quantization must be > 0 for every member or for none")
+    # One fused pass per sample for ideal point robots without gamma2 (kernels.point).
+    # (Distances inside the kernel stay with the general tile: they are for short chains,
+    # whose samples the general tile runs as fast.)
+    fused = not unicycle and not sensor and law.name != "gamma2" and not pairs
 
-    OFF = _offsets_array(offsets, B, n)
-    PAR = np.zeros((B, 9))
+    PAR = np.zeros((B, ks.N_PARAMS))
     for b, (lw, md) in enumerate(zip(law_list, model_list, strict=True)):
-        PAR[b, 0], PAR[b, 1] = lw.k, lw.km
-        PAR[b, 2] = float(lw.tau) if approx and lw.tau is not None else 0.0
+        PAR[b, ks.P_K], PAR[b, ks.P_KM] = lw.k, lw.km
+        PAR[b, ks.P_TAU] = float(lw.tau) if approx and lw.tau is not None else 0.0
         if isinstance(md, UnicycleModel):
-            PAR[b, 3], PAR[b, 4], PAR[b, 5] = md.l, md.wheel_radius, md.axle_length
-            PAR[b, 6] = np.inf if md.max_wheel_speed is None else md.max_wheel_speed
-            PAR[b, 8] = 1e-3  # models.quantize_wheels: the Create's 1 mm/s
-    PAR[:, 7] = quant
+            PAR[b, ks.P_L], PAR[b, ks.P_AXLE] = md.l, md.axle_length
+            PAR[b, ks.P_R] = md.wheel_radius
+            PAR[b, ks.P_LIM] = np.inf if md.max_wheel_speed is None else md.max_wheel_speed
+            PAR[b, ks.P_WQ] = 1e-3  # models.quantize_wheels: the Create's 1 mm/s
+    PAR[:, ks.P_SQ] = quant
     sat_on = isinstance(model, UnicycleModel) and model.max_wheel_speed is not None
     wq_on = isinstance(model, UnicycleModel) and model.quantize
-    FL = np.array(
-        [
-            int(unicycle),
-            _LAW_CODES[law.name],
-            int(approx),
-            int(law.filter_init == "measured"),
-            int(sat_on),
-            int(wq_on),
-            int(bool(np.any(quant > 0))),
-            int(sat_on or wq_on),
-            int(record),
-            pairs,
-            int(per_robot),
-        ],
-        dtype=np.int64,
-    )
-    if FL[6] and not np.all(quant > 0):
-        raise ValueError("quantization must be > 0 for every member or for none")
-
-    X = np.ascontiguousarray(x0[..., 0])
-    Y = np.ascontiguousarray(x0[..., 1])
-    TH = np.ascontiguousarray(x0[..., 2]) if unicycle else np.zeros((1, 1))
-    EX = np.zeros((B, n)) if g2approx else np.zeros((1, 1))
-    EY = np.zeros((B, n)) if g2approx else np.zeros((1, 1))
-    U = B * P
-    EM = np.zeros((U, 2))
-    AMP = np.zeros((B, n)) if per_robot else np.zeros((1, 1))
-    RMS = np.zeros((B, n)) if per_robot else np.zeros((1, 1))
-    AMAX = np.zeros(U)
-    MIND = np.full(B, np.inf)
-    ACC = np.zeros((B, 9))
-
-    rows_total = steps // oe + 1
-    if record:
-        RS = np.full((rows_total, B, n, d), np.nan)
-        RC = np.full((rows_total, B, n, 2), np.nan)
-        RE = np.full((rows_total, B, n, 2), np.nan)
-        RD = np.full((rows_total, B, n + 1, 2), np.nan) if approx else np.zeros((1, 1, 1, 1))
+    FL = np.zeros(ks.N_FLAGS, dtype=np.int64)
+    FL[ks.F_MODEL], FL[ks.F_LAW], FL[ks.F_APPROX] = int(unicycle), _LAW_CODES[law.name], int(approx)
+    FL[ks.F_INIT] = int(law.filter_init == "measured")
+    FL[ks.F_SAT], FL[ks.F_WQ], FL[ks.F_SQ], FL[ks.F_ACT] = sat_on, wq_on, sensor, sat_on or wq_on
+    FL[ks.F_REC], FL[ks.F_PAIRS], FL[ks.F_PER_ROBOT] = record, pairs, per_robot
+    FL[ks.F_FUSED] = fused
+    if members:
+        block = max(8, MEMBERS_UNIT_ROBOTS // n // 8 * 8)
     else:
-        RS = RC = RE = RD = np.zeros((1, 1, 1, 1))
+        block = POINT_BLOCK if fused else BLOCK
+    pk = lanes.Packed(
+        x0=x0,
+        OFF=_offsets_array(offsets, B, n),
+        PAR=PAR,
+        FL=FL,
+        paths=path_list,
+        dt=float(dt),
+        steps=steps,
+        oe=oe,
+        late=late_row_index(steps, oe, dt),
+        dist_every=dist_every,
+        pairs=pairs,
+        block=block,
+        tile=TILE,
+        fill=PIPELINE_FILL,
+        window_bytes=WINDOW_BYTES,
+    )
 
-    # Windows: bounded work buffers, and distance checks on their edges.
-    distinct: dict[int, int] = {}
-    member_path = np.empty(B, dtype=np.int64)
-    for b, p in enumerate(path_list):
-        member_path[b] = distinct.setdefault(id(p), len(distinct))
-    Bp = 1 if len(distinct) == 1 else B
-    per_sample = 4 * Bp + (3 * U if P > 1 else 0)  # path rows, and chunk sums of a pipeline
-    W = max(1, min(steps + 1, WINDOW_BYTES // (8 * per_sample)))
-    if dist_every > 0 and not pairs:
-        W = min(W, dist_every)
-    # Pipeline tiles: short enough that filling and draining the pipeline costs little.
-    T = max(4, min(TILE, -(-W // (8 * P)))) if P > 1 else W
-    HIST = np.zeros((U, 2, T, 8))
-    late = late_row_index(steps, oe, dt)
-    SZ = np.array([n, P, T, BLOCK, 0, 0, steps, oe, late, 0], dtype=np.int64)
-
-    start = time.perf_counter()
     numba.set_num_threads(nthreads)
     try:
-        k0 = 0
-        while k0 <= steps:
-            Wk = min(W, steps + 1 - k0)
-            if dist_every > 0 and not pairs and k0 % dist_every == 0:
-                kern.min_distance_batch(X, Y, MIND)
-            t = np.arange(k0, k0 + Wk) * dt
-            M = np.empty((Bp, Wk, 2))
-            DM = np.empty((Bp, Wk, 2))
-            if Bp == 1:
-                M[0], DM[0], _ = path_list[0].jet(t)
-            else:
-                done: dict[int, int] = {}
-                for b, p in enumerate(path_list):
-                    if member_path[b] in done:
-                        src = done[member_path[b]]
-                        M[b], DM[b] = M[src], DM[src]
-                    else:
-                        M[b], DM[b], _ = p.jet(t)
-                        done[member_path[b]] = b
-            SZ[4], SZ[5] = k0, Wk
-            wb = Wk if P > 1 else 1
-            E2P = np.zeros((U, wb))
-            D2P = np.zeros((U, wb))
-            SATP = np.zeros((U, wb), dtype=np.int64)
-            kern.advance(
-                X, Y, TH, EX, EY, EM, OFF, M, DM, PAR, FL, SZ, float(dt),
-                E2P, D2P, SATP, AMP, RMS, AMAX, MIND, RS, RC, RE, RD, HIST, ACC,
-            )  # fmt: skip
-            if P > 1:
-                kern.combine(E2P, D2P, SATP, P, k0, steps, oe, float(dt), ACC)
-            k0 += Wk
-            if progress is not None:
-                progress(min(k0, steps) * dt)
-        if dist_every > 0 and not pairs and steps % dist_every != 0:
-            kern.min_distance_batch(X, Y, MIND)
+        if members:
+            out = lanes.run_member_lanes(kern, pk, per_robot, progress)
+        else:
+            out = lanes.run_robot_lanes(kern, pk, P, record, per_robot, progress)
     finally:
         numba.set_num_threads(previous_threads)
-    elapsed = time.perf_counter() - start
 
     t_rows = np.arange(0, steps + 1, oe).astype(np.float64) * dt
     t_f = float(t_rows[-1] - t_rows[0])
+    MIND = out.mind
     if n < 2:
         MIND[:] = np.inf
     elif dist_every == 0:
         MIND[:] = np.nan
-    final = np.stack([X, Y, TH] if unicycle else [X, Y], axis=-1)
+    ACC = out.ACC
+    final = np.stack([out.X, out.Y, out.TH] if out.TH is not None else [out.X, out.Y], axis=-1)
+    RS, RC, RE, RD = out.records if out.records is not None else (None, None, None, None)
     return BatchResult(
         t_final=float(t_rows[-1]),
         n_robots=n,
-        e_tilde=ACC[:, 0] / t_f,
-        delta_tilde=ACC[:, 2] / t_f if approx else None,
-        final_error_norm=ACC[:, 5].copy(),
-        max_error_norm=ACC[:, 4].copy(),
-        steady_state_amplitude_max=AMAX.reshape(B, P).max(axis=1),
-        steady_state_amplitude=AMP if per_robot else None,
-        rms_error=np.sqrt(RMS / t_f) if per_robot else None,
+        e_tilde=ACC[:, ks.A_EINT] / t_f,
+        delta_tilde=ACC[:, ks.A_DINT] / t_f if approx else None,
+        final_error_norm=ACC[:, ks.A_EFINAL].copy(),
+        max_error_norm=ACC[:, ks.A_EMAX].copy(),
+        steady_state_amplitude_max=out.amax,
+        steady_state_amplitude=out.AMP,
+        rms_error=np.sqrt(out.RMS / t_f) if out.RMS is not None else None,
         min_inter_robot_distance=MIND,
-        saturated_steps=ACC[:, 6].astype(np.int64),
+        saturated_steps=ACC[:, ks.A_SAT].astype(np.int64),
         final_states=final,
         times=t_rows if record else None,
-        states=RS if record else None,
-        commands=RC if record else None,
-        errors=RE if record else None,
-        deltas=RD if record and approx else None,
+        states=RS,
+        commands=RC,
+        errors=RE,
+        deltas=RD if approx else None,
         metadata={
             "engine": "compiled",
             "law": law.label,
             "dt": float(dt),
             "threads": nthreads,
-            "chunks_per_member": P,
-            "block": BLOCK,
-            "tile": T,
-            "window": W,
+            **out.facts,
             "min_distance_every": dist_every,
-            "engine_seconds": elapsed,
         },
     )
 

@@ -1,0 +1,58 @@
+"""The schedule of the robot-lane kernels: work units, tiles and the chain pipeline.
+
+A *unit* is a chunk of one batch member's chain (``P`` chunks per member, chunk 0 holds the
+leader). Units run in parallel in a pipeline: at stage ``j`` chunk ``c`` advances tile
+``j - c`` (see :mod:`formtrack.sim.kernels`), reading the history chunk ``c - 1`` wrote at
+stage ``j - 1``. With ``P = 1`` (small fleets, big batches) a unit is a whole member and the
+batch runs in parallel.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from numba import njit, prange
+
+from formtrack.sim.kernel_slots import F_FUSED, S_P, S_T, S_W
+from formtrack.sim.kernels.chain import chain_tile
+from formtrack.sim.kernels.point import point_tile
+
+
+@njit(cache=True, parallel=True)
+def advance(
+    X: Any, Y: Any, TH: Any, EX: Any, EY: Any, EM: Any, OFF: Any, M: Any, DM: Any, PAR: Any,
+    FL: Any, SZ: Any, dt: float, E2P: Any, D2P: Any, SATP: Any, AMP: Any, RMS: Any, AMAX: Any,
+    MIND: Any, RS: Any, RC: Any, RE: Any, RD: Any, HIST: Any, ACC: Any,
+) -> None:  # fmt: skip
+    """Advance every member over the window's ``W`` samples.
+
+    Shapes: ``X, Y, TH, EX, EY (B, n)`` (``TH`` and ``EX, EY`` may be ``(1, 1)`` dummies when
+    unused), ``EM (B P, 2)``, ``OFF (1 or B, 1 or n, 2)`` offsets c_i (m), ``M, DM (1 or B, W, 2)``
+    the path and its velocity at the window's samples, ``PAR (B, 9)``, ``E2P, D2P, SATP
+    (B P, W)`` per-unit sums of ||e_i||^2, ||delta_i||^2 and the saturation flag per sample,
+    ``AMP, RMS (B, n)`` per-robot accumulators, ``AMAX (B P,)``, ``MIND (B,)``, records
+    ``RS (R, B, n, d)``, ``RC, RE (R, B, n, 2)``, ``RD (R, B, n + 1, 2)``, ``HIST (B P, 2, T, 8)``,
+    ``ACC (B, 9)`` the metric accumulators. Slots of ``FL``, ``SZ`` and ``PAR``:
+    :mod:`formtrack.sim.kernel_slots`.
+    """
+    P = SZ[S_P]
+    T = SZ[S_T]
+    W = SZ[S_W]
+    B = X.shape[0]
+    U = B * P
+    ntiles = (W + T - 1) // T
+    fused = FL[F_FUSED] == 1
+    for stage in range(ntiles + P - 1):
+        for u in prange(U):
+            tile = stage - u % P
+            if 0 <= tile < ntiles:
+                if fused:
+                    point_tile(
+                        u, tile, X, Y, EM, OFF, M, DM, PAR, FL, SZ, dt, E2P, D2P, SATP, AMP,
+                        RMS, AMAX, RS, RC, RE, RD, HIST, ACC,
+                    )  # fmt: skip
+                else:
+                    chain_tile(
+                        u, tile, X, Y, TH, EX, EY, EM, OFF, M, DM, PAR, FL, SZ, dt, E2P, D2P,
+                        SATP, AMP, RMS, AMAX, MIND, RS, RC, RE, RD, HIST, ACC,
+                    )  # fmt: skip
