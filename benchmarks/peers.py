@@ -299,8 +299,8 @@ def formtrack_reference(n: int, steps: int) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """Every installed peer beside formtrack on two workloads: one chain of 50 robots, and
-    a batch of short chains (3 robots, many environments: VMAS's regime)."""
+    """Every installed peer beside formtrack on three workloads: one chain of 50 robots, one
+    of 3, and a batch of short chains (3 robots, many environments: VMAS's regime)."""
     steps = 100 if quick else 300
     fleet = 50
     envs = 100 if quick else 1000
@@ -312,12 +312,13 @@ def run(quick: bool = False) -> dict[str, Any]:
             rows.append({"workload": workload, "simulator": name, **res})
             print({"workload": workload, "simulator": name, **res})
 
-    one = f"one chain of {fleet} unicycles"
-    add(one, "formtrack compiled", formtrack_chain(fleet, 1, steps))
-    add(one, "formtrack reference", formtrack_reference(fleet, steps))
-    add(one, "Robotarium simulator", robotarium(fleet, steps))
-    add(one, "IR-SIM", irsim(fleet, steps))
-    add(one, "VMAS", vmas(fleet, 1, steps))
+    for n in (fleet, 3):
+        one = f"one chain of {n} unicycles"
+        add(one, "formtrack compiled", formtrack_chain(n, 1, steps))
+        add(one, "formtrack reference", formtrack_reference(n, steps))
+        add(one, "Robotarium simulator", robotarium(n, steps))
+        add(one, "IR-SIM", irsim(n, steps))
+        add(one, "VMAS", vmas(n, 1, steps))
     many = f"{envs:,} chains of 3 unicycles"
     add(many, "formtrack compiled", formtrack_chain(3, envs, steps))
     add(many, "VMAS", vmas(3, envs, steps))

@@ -110,14 +110,24 @@ def _point_breakdown(r: dict[str, Any], row: Any, big: int) -> list[str]:
         f"- Memory: without temporal blocking every robot-step would stream its state "
         f"(16 B read, 16 B written): at the measured {bw['triad_2t']:.1f} GB/s that caps the "
         f"engine at {_e(unblocked)} robot-steps/s, {POINT_GOAL / unblocked:.0f}x below the goal. "
-        f"With blocking, a block advances a tile of {tile} samples while cached (2 threads: "
-        f"the chain is a pipeline of 2 chunks), so a robot-step moves {blocked:.1f} B: "
-        f"{rate * blocked / 1e9:.1f} GB/s at the measured rate, within the machine's bandwidth.",
+        f"With blocking, a block advances a tile of {tile} samples while it sits in cache, "
+        f"so a robot-step moves {blocked:.2f} B: {rate * blocked / 1e9:.2f} GB/s at the "
+        "measured rate, far within the machine's bandwidth.",
+        "- Two threads: the chain's two halves run side by side. Robot i at sample k + 1 "
+        "depends only on robot i + 1 at sample k, so the lower half recomputes the "
+        f"{tile} robots above it from their positions at the tile's start and then knows its "
+        f"parent for the whole tile: {tile}^2 extra robot-steps per tile, "
+        f"{100 * tile / (big / 2):.2f}% of the half's work, and no pipeline to fill and "
+        "drain (the general tile, which also serves gamma2's in-sample recurrence, keeps the "
+        "pipeline). The rest of the gap to twice the 1-thread rate is what the two cores "
+        "share (L3, memory, the clock) and, on this machine, other jobs: with one on a core "
+        "the 2-thread rate falls towards the 1-thread one.",
         "- What it took: the loops index views of the block from 0, so LLVM sees non-negative "
-        "indices (numba wraps negative ones, which had kept the old loops scalar); the "
-        "state update and the error sum in one pass, only the sum reassociated; each robot's "
-        "||e_i||^2 kept on output rows for the steady-state amplitude (an integer max over "
-        "the bit patterns, which vectorises); 512-bit vectors.",
+        "indices (numba wraps negative ones, which had kept the old kernel's state loops "
+        "scalar); the state update and the error sum in one pass, only the sum "
+        "reassociated; each robot's ||e_i||^2 kept on output rows for the steady-state "
+        "amplitude (an integer max over the bit patterns, which vectorises); 512-bit vectors; "
+        "the halves side by side instead of a pipeline.",
         "",
     ]
 
@@ -141,7 +151,8 @@ def write_report(r: dict[str, Any], path: Path) -> None:
         "dt = 8 ms, circle path; the compiled engine runs metrics-only (`per_robot=False`), "
         "so a run stores no trajectory. Plain numpy is the same loop vectorised over robots "
         "(`benchmarks/numpy_reference.py`), measured in the same run. Each compiled figure is "
-        "the best of 5 runs.",
+        "the best of 5 runs (9 for the largest fleets, 5 for the batch): the machine is shared, "
+        "and interference only ever slows a run down.",
         "",
         *_machine(r),
         *_fleets(r, row, big),
@@ -228,6 +239,7 @@ def _batch_notes(r: dict[str, Any]) -> list[str]:
 
 def _peers(r: dict[str, Any]) -> list[str]:
     p = r["peers"]
+    steps = p["rows"][0]["steps"] if p.get("rows") else 0
     lines = [
         "## Peers",
         "",
@@ -238,10 +250,13 @@ def _peers(r: dict[str, Any]) -> list[str]:
         f"point {p['chain']['l']} m ahead of the axle, offsets {tuple(p['chain']['c'])} m, "
         f"gamma1 with exact velocities (k = {p['chain']['k']}), a circle of radius "
         f"{p['chain']['radius']} m at {p['chain']['omega']} rad/s, dt = {p['chain']['dt']} s "
-        "(the Robotarium's). The law is the same numpy expression for every peer, so the peer "
-        "figures include it (a few µs per step). *final ||e||* is the chain's error at the "
-        "last sample: equal values show that the peers ran the same loop (the Robotarium and "
-        "IR-SIM integrate one Euler step, formtrack the exact arc; VMAS runs in float32).",
+        f"(the Robotarium's), {steps} samples. The law is the same numpy expression for every "
+        "peer, so the peer figures include it (a few µs per step). *final ‖e‖* is the chain's "
+        "error at the last sample, a check that every simulator ran the same closed loop: "
+        "while the chain converges the values agree to 4 digits; once it has converged "
+        "(the 3-robot chains) they show the one real difference, the integration over a hold "
+        "period: the peers take one Euler step (all three agree with each other), formtrack "
+        "the exact arc of the unicycle, whose steady error is smaller.",
         "",
     ]
     found = ", ".join(

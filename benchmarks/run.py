@@ -178,7 +178,9 @@ def fleet_table(quick: bool) -> list[dict[str, Any]]:
             np_steps = max(20, min(steps, int(4e6 / n)))
             row: dict[str, Any] = {"robot": "unicycle" if unicycle else "point", "n": n}
             for threads in (1, 2):
-                s, meta = engine_run(n, steps, unicycle, threads, 5, distance_every=0)
+                # More repeats for the largest fleets (the targets): the machine is shared.
+                repeat = 9 if n >= 10**5 else 5
+                s, meta = engine_run(n, steps, unicycle, threads, repeat, distance_every=0)
                 row[f"compiled_{threads}t"] = n * (steps + 1) / s
                 row[f"step_us_{threads}t"] = 1e6 * s / (steps + 1)
                 row[f"tile_{threads}t"] = meta["tile"]
@@ -207,7 +209,7 @@ def paper(quick: bool) -> dict[str, Any]:
     z0 = PAPER_Z0[None] + rng.normal(0.0, 0.5, (B, 3, 2))
     laws = [Law("gamma1", "approximate", 1.0, 1.0, float(t)) for t in np.geomspace(0.005, 0.5, B)]
     batch = []
-    for _ in range(3):
+    for _ in range(5):
         r = compiled.simulate_batch(PAPER_C, PATH, laws, z0, steps * DT, DT)
         batch.append(r.metadata["engine_seconds"])
     lanes = r.metadata["lanes"]
@@ -297,8 +299,9 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.loglog(
             n, [r["numpy"] for r in rr], marker=marker, ls="--", label=f"{robot}: plain numpy"
         )
-    ax.axhline(3e9, color="0.5", lw=0.8, ls=":")
-    ax.axhline(1e8, color="0.5", lw=0.8, ls=":")
+    for goal, text in ((3e9, "target, points"), (1e8, "target, unicycles")):
+        ax.axhline(goal, color="0.5", lw=0.8, ls=":")
+        ax.text(2.2, goal * 1.15, text, fontsize=7, color="0.4")
     ax.set_xlabel("robots n")
     ax.set_ylabel("robot-steps / s")
     ax.grid(True, which="both", alpha=0.3)

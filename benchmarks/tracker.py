@@ -97,20 +97,26 @@ def accuracy(frames: int = 300) -> dict[str, dict[str, float]]:
     return out
 
 
-def timed(f: Callable[[], object], number: int, repeat: int = 15) -> tuple[float, float]:
-    """(best, median) milliseconds per call over ``repeat`` batches of ``number`` calls.
+def timed(
+    cases: dict[str, tuple[Callable[[], object], int]], repeat: int = 40
+) -> dict[str, tuple[float, float]]:
+    """(best, median) milliseconds per call of each case over ``repeat`` batches of its
+    ``number`` calls, the cases' batches taken in turn (so that a busy second of a shared
+    machine spoils one batch of each, not every batch of one).
 
     The thread's CPU time (``time.thread_time``), not the wall clock: on a shared machine
     the time other programs hold the CPU is not the tracker's cost.
     """
-    f()
-    runs = []
+    runs: dict[str, list[float]] = {name: [] for name in cases}
+    for f, _ in cases.values():
+        f()
     for _ in range(repeat):
-        t = time.thread_time()
-        for _ in range(number):
-            f()
-        runs.append((time.thread_time() - t) / number * 1e3)
-    return min(runs), statistics.median(runs)
+        for name, (f, number) in cases.items():
+            t = time.thread_time()
+            for _ in range(number):
+                f()
+            runs[name].append((time.thread_time() - t) / number * 1e3)
+    return {name: (min(r), statistics.median(r)) for name, r in runs.items()}
 
 
 def fleet(n: int) -> np.ndarray:
@@ -124,7 +130,7 @@ def fleet(n: int) -> np.ndarray:
 
 def cost() -> dict[str, dict[str, float]]:
     cv2.setNumThreads(1)
-    out = {}
+    cases: dict[str, tuple[Callable[[], object], int]] = {}
     for n in (3, 50):
         cam = camera(n, 0.0, None, 0.8, 2.0)
         poses = fleet(n)
@@ -134,15 +140,18 @@ def cost() -> dict[str, dict[str, float]]:
         tracked, res = tracker.step(fresh, image, 0.0)
         if not res.seen.all():
             raise RuntimeError(f"benchmark fleet of {n}: {int((~res.seen).sum())} robots not found")
-        steady = timed(lambda tr=tracker, st=tracked, im=image: tr.step(st, im, 0.01), 200)
-        search = timed(lambda tr=tracker, st=fresh, im=image: tr.step(st, im, 0.01), 30)
-        out[str(n)] = {
-            "steady_best": steady[0],
-            "steady_median": steady[1],
-            "search_best": search[0],
-            "search_median": search[1],
+        cases[f"{n} steady"] = (lambda tr=tracker, st=tracked, im=image: tr.step(st, im, 0.01), 100)
+        cases[f"{n} search"] = (lambda tr=tracker, st=fresh, im=image: tr.step(st, im, 0.01), 20)
+    times = timed(cases)
+    return {
+        str(n): {
+            "steady_best": times[f"{n} steady"][0],
+            "steady_median": times[f"{n} steady"][1],
+            "search_best": times[f"{n} search"][0],
+            "search_median": times[f"{n} search"][1],
         }
-    return out
+        for n in (3, 50)
+    }
 
 
 #: The loop's set-ups: (label, emulated hardware in its own process, real-time priority).
@@ -224,8 +233,8 @@ def table(
         "",
         "Targets: <= 1 mm and <= 0.5 degree.",
         "",
-        "**Tracker cost per 1024 x 768 frame, one thread** (CPU time, best / median of 15 "
-        "batches, ms):",
+        "**Tracker cost per 1024 x 768 frame, one thread** (CPU time, best / median of 40 "
+        "batches taken in turn, ms):",
         "",
         "| robots | steady state (tracking windows) | whole-frame search (acquisition) |",
         "|---|---|---|",

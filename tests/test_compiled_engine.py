@@ -111,26 +111,31 @@ def test_cache_blocks_tiles_and_the_chain_pipeline_match(
 POINT_LAWS = [(name, vel) for name in ("gamma1", "none") for vel in ("exact", "approximate")]
 
 
-@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize(("threads", "ghost"), [(1, 0), (2, 2), (2, 256)])
 @pytest.mark.parametrize("offsets", ["per link", "repeated"])
 @pytest.mark.parametrize(("name", "vel"), POINT_LAWS)
 def test_the_fused_point_tile_matches_the_reference(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, offsets: str, threads: int
+    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, offsets: str, threads: int, ghost: int
 ) -> None:
     # Ideal point robots without gamma2 take one fused pass per sample (kernels.point); tiny
-    # blocks and tiles so 5 robots span several blocks, 2 chunks and a pipeline.
+    # blocks so 5 robots span several blocks; on 2 threads 2 chunks side by side, the lower
+    # one recomputing the robots above it over tiles of 2 samples (an unknown parent above
+    # its ghost rows) or 4 (ghost rows up to the leader).
     monkeypatch.setattr(C, "POINT_BLOCK", 2)
-    monkeypatch.setattr(C, "TILE", 3)
+    monkeypatch.setattr(C, "GHOST_TILE", ghost)
     monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
     law = make_law(name, vel, "measured")
     c = OFFSETS if offsets == "per link" else np.array([0.45, -0.35])
-    ref = simulate_sampled(Formation.chain(np.broadcast_to(c, (N - 1, 2))), PATH, law, Z0, 2.0, 0.01)
+    ref = simulate_sampled(
+        Formation.chain(np.broadcast_to(c, (N - 1, 2))), PATH, law, Z0, 2.0, 0.01
+    )
     for rows in (1, 4):  # every sample an output row (records, amplitude), or one in four
         res = C.simulate_batch(
             c, PATH, law, Z0, 2.0, 0.01, output_every=rows, record=rows == 1,
             distance_every=7, threads=threads,
         )  # fmt: skip
         assert res.metadata["fused_point_tile"] and res.metadata["chunks_per_member"] == threads
+        assert threads == 1 or res.metadata["tile"] == min(ghost, 4)
         if rows == 1:
             assert_same(ref, C.member_trajectory(res, 0, PATH, PointModel()), 1e-12, distance=False)
         mr = compute_metrics(ref)
@@ -190,8 +195,12 @@ def test_member_lanes_match_the_reference_engine(
         if mr.delta_tilde is not None and res.delta_tilde is not None:
             assert res.delta_tilde[b] == pytest.approx(mr.delta_tilde, abs=tol)
         assert res.steady_state_amplitude is not None and res.rms_error is not None
-        np.testing.assert_allclose(res.steady_state_amplitude[b], mr.steady_state_amplitude, atol=tol)
-        assert res.steady_state_amplitude_max[b] == pytest.approx(max(mr.steady_state_amplitude), abs=tol)
+        np.testing.assert_allclose(
+            res.steady_state_amplitude[b], mr.steady_state_amplitude, atol=tol
+        )
+        assert res.steady_state_amplitude_max[b] == pytest.approx(
+            max(mr.steady_state_amplitude), abs=tol
+        )
         np.testing.assert_allclose(res.rms_error[b], mr.rms_error, atol=tol)
         assert res.saturated_steps[b] == mr.extra["saturated_steps"]
         assert res.min_inter_robot_distance[b] == pytest.approx(
@@ -276,8 +285,12 @@ def test_the_vectorised_sincos_is_within_two_ulp() -> None:
     x = np.concatenate([RNG.uniform(-7, 7, 20000), RNG.uniform(-1e4, 1e4, 20000), [0.0, -0.0]])
     s, c = np.empty_like(x), np.empty_like(x)
     sincos_array(x, s, c)
-    assert np.all(np.abs(s - np.sin(x)) <= 2 * np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300)) + 1e-16)
-    assert np.all(np.abs(c - np.cos(x)) <= 2 * np.spacing(np.maximum(np.abs(np.cos(x)), 1e-300)) + 1e-16)
+    assert np.all(
+        np.abs(s - np.sin(x)) <= 2 * np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300)) + 1e-16
+    )
+    assert np.all(
+        np.abs(c - np.cos(x)) <= 2 * np.spacing(np.maximum(np.abs(np.cos(x)), 1e-300)) + 1e-16
+    )
 
 
 def test_steady_state_fraction_is_the_metrics_one() -> None:
@@ -321,9 +334,13 @@ def test_compiled_without_numba_is_a_friendly_error(monkeypatch: pytest.MonkeyPa
 
 def test_batch_inputs_are_checked() -> None:
     law = make_law("gamma1", "exact")
-    with pytest.raises(ValueError, match=r"offsets must be \(2,\), \(n - 1, 2\) or \(B, n - 1, 2\)"):
+    with pytest.raises(
+        ValueError, match=r"offsets must be \(2,\), \(n - 1, 2\) or \(B, n - 1, 2\)"
+    ):
         C.simulate_batch(np.zeros((2, 2)), PATH, law, Z0, 1.0, 0.01)
     with pytest.raises(ValueError, match="a batch shares the law"):
-        C.simulate_batch(OFFSETS, PATH, [law, make_law("gamma2", "exact")], np.stack([Z0, Z0]), 1.0, 0.01)
+        C.simulate_batch(
+            OFFSETS, PATH, [law, make_law("gamma2", "exact")], np.stack([Z0, Z0]), 1.0, 0.01
+        )
     with pytest.raises(ValueError, match="output_every must divide the 100 samples, got 3"):
         C.simulate_batch(OFFSETS, PATH, law, Z0, 1.0, 0.01, output_every=3)

@@ -38,7 +38,10 @@ def test_count_and_layout_equal_the_listed_rows() -> None:
     rows = [[0.5 - 0.6 * i, -0.2 + 0.1 * i, 0.3] for i in range(4)]
     np.testing.assert_allclose(s.initial_states(), rows, rtol=0, atol=1e-15)
     listed = base()
-    listed["robots"] = {**{k: v for k, v in listed["robots"].items() if k not in ("count", "layout")}, "initial": rows}
+    listed["robots"] = {
+        **{k: v for k, v in listed["robots"].items() if k not in ("count", "layout")},
+        "initial": rows,
+    }
     listed["formation"] = {"offsets": [[-0.6, 0.1]] * 3}
     a, b = parse_scenario(listed), parse_scenario(base())
     np.testing.assert_array_equal(a.build_formation().offsets, b.build_formation().offsets)
@@ -60,19 +63,51 @@ def test_fleet_scenarios_round_trip_compactly() -> None:
 
 _DELETE = object()
 BAD: list[tuple[str, Any, str]] = [
-    ("robots.initial", [[0, 0, 0]] * 4, "robots.initial and robots.count are mutually exclusive; give one, got 4 rows and count 4"),
+    (
+        "robots.initial",
+        [[0, 0, 0]] * 4,
+        "robots.initial and robots.count are mutually exclusive; give one, got 4 rows and count 4",
+    ),
     ("robots.count", _DELETE, "robots.layout needs robots.count, got a layout and no count"),
     ("robots.layout", _DELETE, "robots.layout is required with robots.count, got count 4"),
     ("robots.count", 0, "robots.count must be >= 1, got 0"),
     ("robots.count", 2.5, "robots.count must be a whole number, got 2.5"),
-    ("robots.layout", {"type": "grid", "spacing": [1, 0]}, "robots.layout.type must be one of 'line', got 'grid'"),
+    (
+        "robots.layout",
+        {"type": "grid", "spacing": [1, 0]},
+        "robots.layout.type must be one of 'line', got 'grid'",
+    ),
     ("robots.layout", {"origin": [0, 0]}, "robots.layout.spacing is required"),
-    ("robots.layout", {"spacing": [1, 0], "spcing": 1}, "unknown key 'spcing' in robots.layout; did you mean 'spacing'?"),
-    ("robots.layout", {"spacing": [1]}, "robots.layout.spacing must be a pair of numbers [x, y], got [1]"),
-    ("formation.offsets", [[0, 1]] * 3, "formation.offsets and formation.repeat are mutually exclusive; give one, got both"),
-    ("formation.repeat", _DELETE, "formation.offsets is required (one [cx, cy] per follower), or formation.repeat"),
-    ("formation.repeat", [1, 2, 3], "formation.repeat must be a pair of numbers [x, y], got [1, 2, 3]"),
-    ("simulation.engine", "numba", "simulation.engine must be one of 'auto', 'reference' or 'compiled', got 'numba'"),
+    (
+        "robots.layout",
+        {"spacing": [1, 0], "spcing": 1},
+        "unknown key 'spcing' in robots.layout; did you mean 'spacing'?",
+    ),
+    (
+        "robots.layout",
+        {"spacing": [1]},
+        "robots.layout.spacing must be a pair of numbers [x, y], got [1]",
+    ),
+    (
+        "formation.offsets",
+        [[0, 1]] * 3,
+        "formation.offsets and formation.repeat are mutually exclusive; give one, got both",
+    ),
+    (
+        "formation.repeat",
+        _DELETE,
+        "formation.offsets is required (one [cx, cy] per follower), or formation.repeat",
+    ),
+    (
+        "formation.repeat",
+        [1, 2, 3],
+        "formation.repeat must be a pair of numbers [x, y], got [1, 2, 3]",
+    ),
+    (
+        "simulation.engine",
+        "numba",
+        "simulation.engine must be one of 'auto', 'reference' or 'compiled', got 'numba'",
+    ),
 ]
 
 
@@ -99,31 +134,52 @@ def test_bad_fleet_input_names_field_rule_and_value(field: str, value: Any, mess
 def test_a_point_layout_rejects_a_heading() -> None:
     d = base()
     d["robots"] = {"count": 4, "layout": {"spacing": [1, 0], "heading": 0.5}}
-    with pytest.raises(ScenarioError, match=r"^robots.layout.heading applies to unicycle robots, got 0.5 with model 'point'$"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"^robots.layout.heading applies to unicycle robots, got 0.5 with model 'point'$",
+    ):
         parse_scenario(d)
 
 
 def test_neither_rows_nor_count_is_an_error() -> None:
     d = base()
     del d["robots"]["count"], d["robots"]["layout"]
-    with pytest.raises(ScenarioError, match=r"^robots.initial is required \(one row per robot\), or robots.count with robots.layout$"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"^robots.initial is required \(one row per robot\), or robots.count with robots.layout$",
+    ):
         parse_scenario(d)
 
 
 def test_offsets_against_a_count() -> None:
     d = _edit(_edit(base(), "formation.repeat", _DELETE), "formation.offsets", [[0, 1]])
-    with pytest.raises(ScenarioError, match=r"^formation.offsets has 1 row but robots.count is 4; expected 3 \(one offset per follower\)$"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"^formation.offsets has 1 row but robots.count is 4; expected 3 \(one offset per follower\)$",
+    ):
         parse_scenario(d)
 
 
 ENGINE_BAD = [
-    ({"simulation": {"mode": "continuous"}}, "simulation.engine 'compiled' needs simulation.mode 'sampled', got 'continuous'"),
-    ({"sensing": {"noise_std": 0.01}}, "simulation.engine 'compiled' supports ideal or quantised sensing only; sensing.noise_std must be 0, got 0.01 (use engine 'reference')"),
-    ({"sensing": {"latency_steps": 2}}, "sensing.latency_steps must be 0, got 2 (use engine 'reference')"),
+    (
+        {"simulation": {"mode": "continuous"}},
+        "simulation.engine 'compiled' needs simulation.mode 'sampled', got 'continuous'",
+    ),
+    (
+        {"sensing": {"noise_std": 0.01}},
+        "simulation.engine 'compiled' supports ideal or quantised sensing only; sensing.noise_std must be 0, got 0.01 (use engine 'reference')",
+    ),
+    (
+        {"sensing": {"latency_steps": 2}},
+        "sensing.latency_steps must be 0, got 2 (use engine 'reference')",
+    ),
     ({"sensing": {"drop_rate": 0.1}}, "sensing.drop_rate must be 0, got 0.1"),
     ({"sensing": {"comm_delay_steps": 1}}, "sensing.comm_delay_steps must be 0, got 1"),
     ({"sensing": {"heading_noise_std": 0.2}}, "sensing.heading_noise_std must be 0, got 0.2"),
-    ({"safety": {"avoidance_radius": 0.3}}, "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, got 0.3 (use engine 'reference')"),
+    (
+        {"safety": {"avoidance_radius": 0.3}},
+        "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, got 0.3 (use engine 'reference')",
+    ),
 ]
 
 
@@ -162,7 +218,9 @@ def test_run_metrics_only_writes_only_metrics_json(
     assert main(["run", str(f), "--metrics-only", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
     m = json.loads((out / "metrics.json").read_text())
-    assert m["n_robots"] == 200 and m["engine"] == ("compiled" if engine == "compiled" else "sampled")
+    assert m["n_robots"] == 200 and m["engine"] == (
+        "compiled" if engine == "compiled" else "sampled"
+    )
     assert m["e_tilde"] > 0 and len(m["steady_state_amplitude"]) == 200
     assert "engine " + m["engine"] in capsys.readouterr().out
 
@@ -176,8 +234,18 @@ def test_metrics_only_agrees_between_engines(tmp_path: Path) -> None:
         d["simulation"]["engine"] = engine
         f = tmp_path / f"{engine}.yaml"
         f.write_text(yaml.safe_dump(d))
-        assert main(["run", str(f), "--metrics-only", "--quiet", "--out", str(tmp_path / engine)]) == 0
+        assert (
+            main(["run", str(f), "--metrics-only", "--quiet", "--out", str(tmp_path / engine)]) == 0
+        )
         got[engine] = json.loads((tmp_path / engine / "metrics.json").read_text())
-    for key in ("e_tilde", "delta_tilde", "final_error_norm", "max_error_norm", "min_inter_robot_distance"):
+    for key in (
+        "e_tilde",
+        "delta_tilde",
+        "final_error_norm",
+        "max_error_norm",
+        "min_inter_robot_distance",
+    ):
         assert got["compiled"][key] == pytest.approx(got["reference"][key], abs=1e-11)
-    np.testing.assert_allclose(got["compiled"]["rms_error"], got["reference"]["rms_error"], atol=1e-11)
+    np.testing.assert_allclose(
+        got["compiled"]["rms_error"], got["reference"]["rms_error"], atol=1e-11
+    )

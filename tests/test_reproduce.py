@@ -40,4 +40,7 @@ def test_zero_filter_start_reproduces_e_tilde(folder: Path) -> None:
 def test_gamma1_reproduces_to_the_printed_digits(folder: Path) -> None:
     table = json.loads((folder / "table1.json").read_text())
     for tau in (0.5, 0.005):
-        assert round(table[f"gamma1-tau{tau:g}"]["zero"]["e_tilde"], 2) == TABLE1_PAPER[(tau, "gamma1")][0]
+        assert (
+            round(table[f"gamma1-tau{tau:g}"]["zero"]["e_tilde"], 2)
+            == TABLE1_PAPER[(tau, "gamma1")][0]
+        )

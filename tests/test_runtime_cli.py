@@ -21,6 +21,7 @@ from formtrack.cli import main as cli
 from formtrack.cli_live import main
 from formtrack.runtime.calibration import Calibration
 from formtrack.runtime.clock import VirtualClock
+from formtrack.runtime.guard import SafetyLimits
 from formtrack.runtime.loop import LoopSettings, run_live
 from formtrack.runtime.rig import controller_config
 from formtrack.runtime.sim_link import SimulatedLink
@@ -175,7 +176,9 @@ def test_the_loop_runs_at_real_time_priority_without_automatic_gc(tmp_path: Path
         source,
         SimulatedLink(world, clock),
         tmp_path,
-        LoopSettings(duration=0.2, priority=3),
+        # a generous stall timeout: this test is about the scheduling policy and the
+        # collector, and a loaded CI machine may pause the process for 0.25 s
+        LoopSettings(duration=0.2, limits=SafetyLimits(stall_timeout=5.0), priority=3),
         on_frame=lambda k, t: during.append((os.sched_getscheduler(0), gc.isenabled())),
     )
     assert result.stop_reason == "completed" and len(during) == 26

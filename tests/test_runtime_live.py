@@ -221,7 +221,9 @@ def test_a_killed_run_keeps_its_log_and_formtrack_recover_rebuilds_its_record(
     np.testing.assert_allclose(traj.states[seen], measured[..., :3][seen])
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert again.returncode == 2
-    assert again.stderr.strip().endswith("already has metrics.json (the run finished); --force rebuilds it")
+    assert again.stderr.strip().endswith(
+        "already has metrics.json (the run finished); --force rebuilds it"
+    )
 
 
 def test_sigterm_stops_every_robot_then_closes_the_log(tmp_path: Path) -> None:

@@ -46,7 +46,7 @@ def test_value_lists_ranges_and_log_ranges() -> None:
     assert parse_values("gamma1,gamma2") == ("gamma1", "gamma2")
     assert parse_values("true,false") == (True, False)
     assert parse_values("0:1:5") == (0, 0.25, 0.5, 0.75, 1)
-    assert parse_values("10:100:3:log") == pytest.approx((10, 10 ** 1.5, 100))
+    assert parse_values("10:100:3:log") == pytest.approx((10, 10**1.5, 100))
     assert parse_values("3:3:1") == (3,)
     assert parse_values("1e-3,2e-3") == (0.001, 0.002)
     assert isinstance(parse_values("10:30:3")[1], int)  # whole numbers fit integer keys
@@ -66,7 +66,9 @@ VALUE_ERRORS = [
 ]
 
 
-@pytest.mark.parametrize(("text", "message"), VALUE_ERRORS, ids=[v[0] or "empty" for v in VALUE_ERRORS])
+@pytest.mark.parametrize(
+    ("text", "message"), VALUE_ERRORS, ids=[v[0] or "empty" for v in VALUE_ERRORS]
+)
 def test_bad_value_specs_name_the_rule_and_the_text(text: str, message: str) -> None:
     with pytest.raises(ScenarioError) as info:
         parse_values(text, "--param control.tau")
@@ -104,9 +106,14 @@ def test_apply_sets_dotted_keys_on_a_copy() -> None:
 
 
 def test_an_invalid_combination_names_itself(tmp_path: Path) -> None:
-    with pytest.raises(ScenarioError, match=r"^--param control.k=-1: control.k must be > 0, got -1$"):
+    with pytest.raises(
+        ScenarioError, match=r"^--param control.k=-1: control.k must be > 0, got -1$"
+    ):
         run_sweep(scenario(), [parse_param("control.k=1,-1")], tmp_path / "s", workers=1)
-    with pytest.raises(ScenarioError, match=r"^--param control.tua=1: unknown key 'tua' in control; did you mean 'tau'\?$"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"^--param control.tua=1: unknown key 'tua' in control; did you mean 'tau'\?$",
+    ):
         run_sweep(scenario(), [parse_param("control.tua=1")], tmp_path / "s", workers=1)
 
 
@@ -122,7 +129,9 @@ def test_results_csv_has_the_parameters_then_the_metrics(tmp_path: Path) -> None
     header, rows = read(res.results)
     assert header == ["control.tau", "control.law", *RESULT_COLUMNS]
     assert len(rows) == 6 and res.chunks_run == 2
-    assert [r[:2] for r in rows] == [[t, law] for t in ("0.1", "0.4") for law in ("gamma1", "gamma2", "none")]
+    assert [r[:2] for r in rows] == [
+        [t, law] for t in ("0.1", "0.4") for law in ("gamma1", "gamma2", "none")
+    ]
     assert res.plot is not None and res.plot.stat().st_size > 0
     # Each row is the metrics of that scenario run alone on the reference engine.
     for row in (rows[1], rows[5]):
@@ -133,8 +142,12 @@ def test_results_csv_has_the_parameters_then_the_metrics(tmp_path: Path) -> None
         assert got["e_tilde"] == pytest.approx(m.e_tilde, abs=1e-12)
         assert got["delta_tilde"] == pytest.approx(m.delta_tilde, abs=1e-12)
         assert got["final_error_norm"] == pytest.approx(m.final_error_norm, abs=1e-12)
-        assert got["steady_state_amplitude_max"] == pytest.approx(max(m.steady_state_amplitude), abs=1e-12)
-        assert got["min_inter_robot_distance"] == pytest.approx(m.extra["min_inter_robot_distance"], abs=1e-12)
+        assert got["steady_state_amplitude_max"] == pytest.approx(
+            max(m.steady_state_amplitude), abs=1e-12
+        )
+        assert got["min_inter_robot_distance"] == pytest.approx(
+            m.extra["min_inter_robot_distance"], abs=1e-12
+        )
 
 
 def test_exact_velocities_leave_delta_tilde_empty(tmp_path: Path) -> None:
@@ -163,7 +176,9 @@ def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path: Path) -> Non
     assert len(written) == 2 and not (out / "results.csv").exists()
     stamps = {p.name: p.stat().st_mtime_ns for p in written}
     seen: list[int] = []
-    res = run_sweep(scenario(), params, out, workers=1, chunk_size=1, progress=lambda d, t: seen.append(d))
+    res = run_sweep(
+        scenario(), params, out, workers=1, chunk_size=1, progress=lambda d, t: seen.append(d)
+    )
     assert (res.chunks_run, res.chunks_reused) == (4, 2)
     assert seen[0] == 2  # the first report already counts the chunks on disk
     assert {p.name: p.stat().st_mtime_ns for p in written} == stamps
@@ -194,7 +209,9 @@ def test_two_worker_processes_give_the_same_table(tmp_path: Path) -> None:
     assert two.plot is not None  # a heatmap for two parameters
 
 
-def test_the_cli_subcommand_runs_a_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_cli_subcommand_runs_a_sweep(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     p = argparse.ArgumentParser()
     add_sweep_parser(p.add_subparsers())
     out = tmp_path / "s"

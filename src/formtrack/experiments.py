@@ -99,7 +99,11 @@ def write_experiment_figures(results: list[ExperimentResult], folder: Path) -> N
         save_figure(
             figure_errors(
                 [r.sampled for r in approx],
-                [f"Experiment {r.number}: {EXPERIMENTS[r.number][1].split(',')[0]}, " + ("exact" if r.number < 3 else "tau = 0.5") for r in approx],
+                [
+                    f"Experiment {r.number}: {EXPERIMENTS[r.number][1].split(',')[0]}, "
+                    + ("exact" if r.number < 3 else "tau = 0.5")
+                    for r in approx
+                ],
             ),
             folder / "fig12",
         )

@@ -183,13 +183,28 @@ class UnicycleModel:
         vw = linearizing_command(states, u_bar, self.l)
         if self.max_wheel_speed is None and not self.quantize:
             return vw, np.zeros(vw.shape[:-1], dtype=bool)
+        vw, _, saturated = self._limited(vw)
+        return vw, saturated
+
+    def command_wheels(
+        self, states: FloatArray, u_bar: FloatArray
+    ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """:meth:`command`, and the wheel speeds ``[w_r, w_l]`` (rad/s) that realise it (what a
+        live loop sends, without converting the command back)."""
+        vw = linearizing_command(states, u_bar, self.l)
+        if self.max_wheel_speed is None and not self.quantize:
+            return vw, self.wheels(vw), np.zeros(vw.shape[:-1], dtype=bool)
+        return self._limited(vw)
+
+    def _limited(self, vw: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """``[v, w]``, wheel speeds and saturated mask after the wheel limit and quantisation."""
         wheels = self.wheels(vw)
         saturated = np.zeros(vw.shape[:-1], dtype=bool)
         if self.max_wheel_speed is not None:
             wheels, saturated = saturate_wheels(wheels, self.max_wheel_speed)
         if self.quantize:
             wheels = quantize_wheels(wheels, self.wheel_radius)
-        return body_speeds(wheels, self.wheel_radius, self.axle_length), saturated
+        return body_speeds(wheels, self.wheel_radius, self.axle_length), wheels, saturated
 
     def rates(self, states: FloatArray, command: FloatArray) -> FloatArray:
         """Eq. (28)."""

@@ -110,7 +110,9 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
             scenario = load_preset(preset)
             traj = simulate(scenario)
             fig_metrics[key] = compute_metrics(traj)
-            cases.append((key, scenario, fig_metrics[key].to_dict() | simulated_quantities(traj, scenario)))
+            cases.append(
+                (key, scenario, fig_metrics[key].to_dict() | simulated_quantities(traj, scenario))
+            )
             save_figure(figure_paper(traj, title=title), staging / key)
             steps.update()
         cells = table1()
@@ -137,7 +139,9 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
             " (27); see docs/analysis.md) beside what the simulations above measured.\n\n"
             + prediction_table(cases)
         )
-        report = "\n".join([_report(cells, fig_metrics, agreement), theory, experiments_report(results)])
+        report = "\n".join(
+            [_report(cells, fig_metrics, agreement), theory, experiments_report(results)]
+        )
         (staging / "report.md").write_text(report, encoding="utf-8")
         folder.mkdir(parents=True, exist_ok=True)
         for item in staging.iterdir():

@@ -396,9 +396,7 @@ def run_sweep(
         progress(done, total)
     jobs = _dask_jobs(todo, scheduler) if scheduler else _local_jobs(todo, nworkers)
     for index, rows in jobs:
-        lines = [
-            [*combos[j].values(), *row] for j, row in zip(chunks[index], rows, strict=True)
-        ]
+        lines = [[*combos[j].values(), *row] for j, row in zip(chunks[index], rows, strict=True)]
         _write_csv(_chunk_file(folder, index), header, lines)
         done += len(rows)
         if progress is not None:

@@ -122,9 +122,16 @@ class Calibration:
         out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.dist, P=self.K)
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
+    @cached_property
+    def _to_world_affine(self) -> tuple[FloatArray, FloatArray]:
+        """:attr:`inverse` as ``q = p @ A + b`` on pixel rows (the tracker's hot path)."""
+        return np.ascontiguousarray(self.inverse[:, :2].T), self.inverse[:, 2].copy()
+
     def to_world(self, pixels: npt.ArrayLike) -> FloatArray:
         """Recorded pixels ``(k, 2)`` (u right, v down) to floor points ``(k, 2)`` (m)."""
-        return apply_homography(self.inverse, self.undistort(pixels))
+        A, b = self._to_world_affine
+        q = self.undistort(pixels) @ A + b  # apply_homography(self.inverse, ...)
+        return q[:, :2] / q[:, 2:3]
 
     def to_image(self, world: npt.ArrayLike) -> FloatArray:
         """Floor points ``(k, 2)`` (m) to recorded pixels ``(k, 2)``."""

@@ -5,8 +5,9 @@ simulate_sampled` does at each sample: the velocity filters
 (:func:`formtrack.estimators.filter_step`, with the time elapsed since the last frame used),
 the law (:func:`formtrack.laws.control`, the one implementation), the reactive avoidance term
 (:func:`formtrack.safety.avoidance`), then the robot model's command (input-output
-linearisation, wheel limit, 1 mm/s quantisation). So a live run with ideal timing reproduces
-a sampled simulation.
+linearisation, wheel limit, 1 mm/s quantisation; the wheel speeds sent are the model's own,
+not converted back from the command). So a live run with ideal timing reproduces a sampled
+simulation.
 
 What the simulator never meets: a robot the camera missed keeps its last measured pose for
 the others' laws and its last command (the watchdog stops the run if it stays unseen); a
@@ -169,12 +170,15 @@ def step(
     u_bar = control(law, config.formation, z, m, v_path, v_robots)
     if config.avoidance_radius > 0:  # the term is zero when off
         u_bar = u_bar + avoidance(z, config.avoidance_radius, config.avoidance_gain)
-    command, saturated = model.command(measured, u_bar)
-    if not everyone:
+    command, wheels, saturated = model.command_wheels(measured, u_bar)
+    if everyone:
+        wheels *= model.wheel_radius  # rim speeds (m/s)
+    else:
         command = np.where(seen[:, None], command, state.command)
+        wheels = _wheels(model, command)
         saturated = saturated & seen
     new = ControllerState(eta, eta_m, t, measured, command)
-    out = ControllerOutput(command, _wheels(model, command), u_bar, phi, phi_m, saturated, ~seen)
+    out = ControllerOutput(command, wheels, u_bar, phi, phi_m, saturated, ~seen)
     return new, out
 
 

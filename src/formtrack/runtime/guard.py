@@ -62,8 +62,8 @@ def check_frame(
         )
     # Quick tests first (a few numpy calls); the offender is looked for only on a stop.
     seen = ~np.isnan(poses[:, 0])
-    rows = np.arange(poses.shape[0]) if np.logical_and.reduce(seen) else np.flatnonzero(seen)
-    p = poses[rows]
+    rows = _rows(poses.shape[0]) if np.logical_and.reduce(seen) else np.flatnonzero(seen)
+    p = poses if rows.size == poses.shape[0] else poses[rows]
     if limits.arena is not None and rows.size:
         rear = p[:, :2]
         alpha = np.empty_like(rear)
@@ -93,6 +93,14 @@ def check_frame(
                 f"(live.safety.min_distance {limits.min_distance:g} m)"
             )
     return None
+
+
+@cache
+def _rows(n: int) -> IntArray:
+    """``arange(n)``, read-only."""
+    rows = np.arange(n)
+    rows.setflags(write=False)
+    return rows
 
 
 @cache

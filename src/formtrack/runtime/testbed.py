@@ -135,6 +135,9 @@ class Testbed:
         try:
             os.ftruncate(fd, _Ring.size(spec.n, self.shape))
             self._map = mmap.mmap(fd, 0)
+        except BaseException:
+            os.unlink(path)
+            raise
         finally:
             os.close(fd)
         frames_r, frames_w = os.pipe()

@@ -135,6 +135,9 @@ class Tracker:
             2 * self.search_step * math.sqrt(2) <= smallest / 2 and 2 * self.search_step <= slack
         ):
             self.search_step *= 2
+        # The search's windows need no room for motion, only for the rough centre's error.
+        rear_px = 1.2 * params.rear_diameter / 2 / finest
+        self.search_half = min(self.half, math.ceil(rear_px) + self.search_step + 1)
 
     def warm_up(self) -> None:
         """Run the search and the windows once on a blank frame, so that the first real frame
@@ -142,7 +145,8 @@ class Tracker:
         w, h = self.calibration.resolution or (1024, 768)
         blank = np.zeros((h, w), np.uint8)
         find_blobs(blank, self.params.threshold)
-        m = measure(blank, np.array([[w / 2, h / 2], [w / 3, h / 3]]), self.half, self.low)
+        for half in (self.half, self.search_half):
+            m = measure(blank, np.array([[w / 2, h / 2], [w / 3, h / 3]]), half, self.low)
         self._world(m.uv, np.ones(2))
         linear_sum_assignment(np.ones((2, 2)))
 
@@ -224,7 +228,7 @@ class Tracker:
     ) -> None:
         p = self.params
         centres = find_blobs(image, p.threshold, self.search_step, self.n >= _LABEL_FROM)
-        m = measure(image, centres, self.half, self.low)
+        m = measure(image, centres, self.search_half, self.low)
         xy, diam = self._world(m.uv, m.area)
         keep = m.ok & (diam > 0.5 * p.front_diameter) & (diam < 1.5 * p.rear_diameter)
         if found.any():  # marks of the robots already confirmed are theirs
@@ -268,13 +272,13 @@ class Tracker:
         found[rows] = True
 
     def _world(self, uv: FloatArray, area: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Floor points ``(k, 2)`` and diameters ``(k,)`` (m) of marks at pixels ``uv``."""
+        """Floor points ``(k, 2)`` and diameters ``(k,)`` (m) of marks at pixels ``uv``
+        (inside the image, as :func:`measure` gives them)."""
         if uv.shape[0] == 0:
             return np.zeros((0, 2)), np.zeros(0)
         xy = self.calibration.to_world(uv)
         cell = (uv * (1 / _CELL)).astype(np.intp)
-        np.maximum(cell, 0, out=cell)
-        np.minimum(cell, self._last_cell, out=cell)
+        np.minimum(cell, self._last_cell, out=cell)  # frames larger than the calibration's
         return xy, np.sqrt(area * (4 / np.pi)) * self._size_map[cell[:, 1], cell[:, 0]]
 
     def _pixel_size_map(self) -> FloatArray:

@@ -8,9 +8,10 @@ rounding; what differs is how the work is laid out:
 
 * states live in ``(B, n)`` arrays per coordinate, updated in place, cache block by cache block
   over tiles of samples (temporal blocking), in parallel over members or over chunks of one
-  long chain (a pipeline; see :mod:`formtrack.sim.kernels`); many short chains (up to
-  :data:`MEMBERS_MAX_N` robots, at least :data:`MEMBERS_MIN_B` members, no records) instead
-  put the members in the vector lanes, states ``(n, B)`` (:mod:`formtrack.sim.lanes`);
+  long chain (a pipeline, or side by side; see :mod:`formtrack.sim.kernels`); many short
+  chains (up to :data:`MEMBERS_MAX_N` robots, at least :data:`MEMBERS_MIN_B` members, no
+  records) instead put the members in the vector lanes, states ``(n, B)``
+  (:mod:`formtrack.sim.lanes`);
 * the metrics (e_tilde, delta_tilde, the steady-state amplitude, ...) are accumulated on the
   fly, so a run needs no stored trajectory; records are kept only when asked for, on the
   output grid (``output_every``).
@@ -62,6 +63,9 @@ PIPELINE_MIN_N = 8 * BLOCK
 #: Pipeline tiles are short enough that a window holds PIPELINE_FILL x P of them (filling
 #: and draining the pipeline idles threads for P - 1 tiles), and at most TILE samples long.
 PIPELINE_FILL = 8
+#: Samples per tile, at most, when the chunks of a chain of ideal point robots run side by
+#: side (each recomputing the robots above it; see formtrack.sim.kernels.pipeline).
+GHOST_TILE = 256
 #: Upper bound of the per-window work buffers (bytes).
 WINDOW_BYTES = 48 * 2**20
 #: Chains of up to this many robots, in batches of at least MEMBERS_MIN_B members, run with
@@ -331,6 +335,7 @@ def simulate_batch(
         block=block,
         tile=TILE,
         fill=PIPELINE_FILL,
+        ghost_tile=GHOST_TILE,
         window_bytes=WINDOW_BYTES,
     )
 

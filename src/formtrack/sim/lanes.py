@@ -62,6 +62,7 @@ class Packed:
     block: int  # robots per cache block (robot lanes), or members per unit (member lanes)
     tile: int  # samples per pipeline tile, at most
     fill: int  # a pipeline window has at least this many tiles per chunk
+    ghost_tile: int  # samples per tile, at most, of chunks side by side (fused point tile)
     window_bytes: int  # bound of the per-window work buffers
 
 
@@ -156,9 +157,18 @@ def run_robot_lanes(
     de = pk.dist_every
     if de > 0 and not pk.pairs:
         W = min(W, de)
-    # Pipeline tiles: short enough that filling and draining the pipeline costs little.
-    T = max(4, min(pk.tile, -(-W // (pk.fill * P)))) if P > 1 else W
+    csize = -(-n // P)
+    if P == 1:
+        T = W
+    elif pk.FL[F_FUSED]:
+        # Chunks side by side, each recomputing up to T robots above it for T samples: long
+        # tiles (little memory traffic), short next to a chunk (little extra work).
+        T = max(1, min(W, pk.ghost_tile, max(4, csize // 32)))
+    else:
+        # Pipeline tiles: short enough that filling and draining the pipeline costs little.
+        T = max(4, min(pk.tile, -(-W // (pk.fill * P))))
     HIST = np.zeros((U, 2, T, N_HISTORY))
+    GH = np.zeros((U, 2, T) if P > 1 and pk.FL[F_FUSED] else (1, 2, 1))
     SZ = _sizes(n, pk.steps, pk.oe, pk.late, de)
     SZ[S_P], SZ[S_T] = P, T
     SZ[S_BS] = pk.block
@@ -177,7 +187,7 @@ def run_robot_lanes(
         SATP = np.zeros((U, wb), dtype=np.int64)
         kern.advance(
             X, Y, TH, EX, EY, EM, pk.OFF, M, DM, pk.PAR, pk.FL, SZ, dt, E2P, D2P, SATP, AMP, RMS,
-            AMAX, MIND, RS, RC, RE, RD, HIST, ACC,
+            AMAX, MIND, RS, RC, RE, RD, HIST, GH, ACC,
         )  # fmt: skip
         if P > 1:
             kern.combine(E2P, D2P, SATP, P, k0, pk.steps, pk.oe, dt, ACC)

@@ -18,7 +18,8 @@ Two layouts of the vector lanes:
   first and left the history of its bottom robot (measured point, true point, velocity
   estimate, command: 8 numbers per sample). Units (chunks of a chain) walk their blocks from
   the top down and run in a pipeline (:mod:`.pipeline`). :mod:`.chain` handles every option;
-  :mod:`.point` is one fused pass for ideal point robots.
+  :mod:`.point` is one fused pass for ideal point robots, whose chunks instead run side by
+  side, each recomputing the few robots above it (there the reach of a sample is one robot).
 * batch members in the lanes, for many short chains (:mod:`.members`), states ``(n, B)``.
 
 Helpers: :mod:`.scalar` (sin/cos, quantisers, actuators, the arc step, sums), :mod:`.window`

@@ -103,14 +103,62 @@ def _fused_sample(
 
 
 @njit(cache=True)
+def ghost_history(
+    G0: Any, hi: int, n: int, s0: int, s1: int, pb: int, M: Any, VP: Any, offx: Any, offy: Any,
+    per_link: bool, gk: float, gkm: float, gamma1: bool, dt: float,
+) -> Any:  # fmt: skip
+    """The history ``(s1 - s0, 8)`` of robot ``hi`` (the parent of a chunk's top robot) over
+    the tile, recomputed from the positions ``G0 (2, G)`` of robots ``hi .. hi + G - 1`` at
+    the tile's start.
+
+    Robot i at sample k + 1 depends on robot i + 1 at sample k only, so the error of an
+    unknown parent above the ghost rows reaches robot ``hi`` after ``G`` samples: with
+    ``G >= s1 - s0`` (or the ghost rows reaching the leader) every value it returns is exact,
+    the same arithmetic on the same numbers as the chunk that owns those robots. The extra
+    work is ``G`` robots per sample of the tile.
+    """
+    G = G0.shape[1]
+    gx = G0[0].copy()
+    gy = G0[1].copy()
+    lead = hi + G == n
+    ox = offx[hi : hi + G] if per_link else offx[:1]
+    oy = offy[hi : hi + G] if per_link else offy[:1]
+    scratch = np.empty(G)
+    out = np.zeros((s1 - s0, N_HISTORY))
+    for s in range(s0, s1):
+        j = s - s0
+        out[j, H_ZMX] = gx[0]
+        out[j, H_ZMY] = gy[0]
+        out[j, H_ZTX] = gx[0]
+        out[j, H_ZTY] = gy[0]
+        ffx = VP[j, 0] if gamma1 else 0.0
+        ffy = VP[j, 1] if gamma1 else 0.0
+        if lead:
+            _fused_sample(
+                gx, gy, ox, oy, per_link, gk, ffx, ffy, gkm, M[pb, s, 0], M[pb, s, 1],
+                VP[j, 0], VP[j, 1], dt, scratch, False,
+            )  # fmt: skip
+        else:
+            # The top ghost row's parent is unknown: it just holds still (outside the cone).
+            _fused_sample(
+                gx, gy, ox, oy, per_link, gk, ffx, ffy, 0.0, 0.0, 0.0, 0.0, 0.0, dt, scratch,
+                False,
+            )  # fmt: skip
+    return out
+
+
+@njit(cache=True)
 def point_tile(
     u: int, tile: int, X: Any, Y: Any, EM: Any, OFF: Any, M: Any, DM: Any, PAR: Any, FL: Any,
     SZ: Any, dt: float, E2P: Any, D2P: Any, SATP: Any, AMP: Any, RMS: Any, AMAX: Any, RS: Any,
-    RC: Any, RE: Any, RD: Any, HIST: Any, ACC: Any,
+    RC: Any, RE: Any, RD: Any, HIST: Any, GH: Any, ACC: Any,
 ) -> None:  # fmt: skip
     """Advance unit ``u`` over tile ``tile``: ideal point robots, gamma1 or ``none``.
 
-    Arguments as :func:`formtrack.sim.kernels.pipeline.advance`.
+    Arguments as :func:`formtrack.sim.kernels.pipeline.advance`. With ``P > 1`` the chunks
+    run side by side (no pipeline): chunk ``c > 0`` first recomputes the history of its parent
+    robot from ``GH[u]``, the positions of the ``G <= T`` robots above it at the tile's start
+    (see :func:`ghost_history`).
     """
     wide_vectors()
     n = SZ[S_N]
@@ -162,6 +210,12 @@ def point_tile(
     top = hi
     first = True
     ampmax = AMAX[u]
+    ghost = P > 1 and c > 0
+    if ghost:
+        G = min(GH.shape[2], n - hi)
+        loc_a = ghost_history(
+            GH[u, :, :G], hi, n, s0, s1, pb, M, VP, offx, offy, per_link, gk, gkm, gamma1, dt
+        )
     while top > lo:
         a = max(lo, top - BS)
         nb = top - a
@@ -171,8 +225,8 @@ def point_tile(
         ctx = offx[itop] if per_link else offx[0]
         cty = offy[itop] if per_link else offy[0]
         gtop = gkm if leader else gk
-        hin = HIST[u, tile % 2] if first else loc_a
-        hout = HIST[u + 1, tile % 2] if (a == lo and c < P - 1) else loc_b
+        hin = loc_a if (ghost or not first) else HIST[u, tile % 2]
+        hout = loc_b
         xs = xb[a:top]
         ys = yb[a:top]
         ox = offx[a:top] if per_link else offx[:1]
