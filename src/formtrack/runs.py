@@ -28,7 +28,7 @@ from formtrack.records import (
 )
 from formtrack.scenario import Scenario
 from formtrack.sim import choose_engine, simulate
-from formtrack.sim.compiled import BatchResult
+from formtrack.sim.batch import BatchResult
 
 FIGURES_DIR = "figures"
 

@@ -29,13 +29,12 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from formtrack._types import FloatArray, IntArray, Trajectory
+from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.laws import Law
 from formtrack.models import PointModel, RobotModel, UnicycleModel
@@ -43,6 +42,8 @@ from formtrack.paths import Path
 from formtrack.scenario import Scenario
 from formtrack.sim import kernel_slots as ks
 from formtrack.sim import lanes
+from formtrack.sim.batch import BatchResult as BatchResult  # re-exported: part of this API
+from formtrack.sim.batch import check_laws, check_models, offsets_array, per_member
 
 #: Fraction of the horizon after which the steady-state amplitude is measured (the value of
 #: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
@@ -93,109 +94,6 @@ def _kernels() -> Any:
     except ImportError as exc:
         raise FormtrackError(NUMBA_HINT) from exc
     return kernels
-
-
-@dataclass(frozen=True, eq=False)
-class BatchResult:
-    """What :func:`simulate_batch` measured, one entry per member.
-
-    Parameters
-    ----------
-    t_final : last sample time (s)
-    n_robots : n
-    e_tilde : (B,) ``(1/t_f) int ||e|| dt`` (trapezoid over every sample), m
-    delta_tilde : (B,) or None, the same for the velocity-estimate errors (approximate only), m/s
-    final_error_norm : (B,) ``||e(t_f)||``, m
-    max_error_norm : (B,) max ``||e||`` over the output rows, m
-    steady_state_amplitude_max : (B,) max over robots of ``max ||e_i||`` for t >= 0.75 t_f, m
-    steady_state_amplitude : (B, n) or None, per robot (None above :data:`PER_ROBOT_MAX_N`)
-    rms_error : (B, n) or None, per robot RMS of ``||e_i||`` over the output rows, m
-    min_inter_robot_distance : (B,) smallest distance between two robots' (x, y), m (NaN when
-        distance checks are off)
-    saturated_steps : (B,) samples in which a wheel limit scaled some robot's command
-    final_states : (B, n, d) states at t_final
-    times : (R,) output times (s) when records were kept, else None
-    states, commands, errors : (R, B, n, d), (R, B, n, 2), (R, B, n, 2) records or None
-    deltas : (R, B, n + 1, 2) records (approximate velocities) or None
-    metadata : engine facts (threads, chunks, block and tile sizes, distance cadence, time)
-    """
-
-    t_final: float
-    n_robots: int
-    e_tilde: FloatArray
-    delta_tilde: FloatArray | None
-    final_error_norm: FloatArray
-    max_error_norm: FloatArray
-    steady_state_amplitude_max: FloatArray
-    steady_state_amplitude: FloatArray | None
-    rms_error: FloatArray | None
-    min_inter_robot_distance: FloatArray
-    saturated_steps: IntArray
-    final_states: FloatArray
-    times: FloatArray | None = None
-    states: FloatArray | None = None
-    commands: FloatArray | None = None
-    errors: FloatArray | None = None
-    deltas: FloatArray | None = None
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def batch(self) -> int:
-        """Number of members B."""
-        return int(self.e_tilde.shape[0])
-
-
-def _per_member(value: Any, B: int, what: str) -> list[Any]:
-    items = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else None
-    if items is None:
-        return [value] * B
-    if len(items) != B:
-        raise ValueError(f"{what}: got {len(items)} entries for a batch of {B}")
-    return items
-
-
-def _offsets_array(offsets: npt.ArrayLike, B: int, n: int) -> FloatArray:
-    c = np.asarray(offsets, dtype=np.float64)
-    if c.shape == (2,):
-        return c.reshape(1, 1, 2).copy()
-    if c.shape == (n - 1, 2):
-        c = c[None]
-    if c.ndim != 3 or c.shape[1:] != (n - 1, 2) or c.shape[0] not in (1, B):
-        raise ValueError(
-            f"offsets must be (2,), (n - 1, 2) or (B, n - 1, 2) with n = {n}, B = {B}; "
-            f"got {c.shape}"
-        )
-    out = np.zeros((c.shape[0], n, 2))
-    out[:, : n - 1] = c
-    return out
-
-
-def _check_laws(laws: list[Law]) -> Law:
-    first = laws[0]
-    for lw in laws[1:]:
-        if (lw.name, lw.velocities, lw.filter_init) != (
-            first.name,
-            first.velocities,
-            first.filter_init,
-        ):
-            raise ValueError(
-                "a batch shares the law, its velocities and filter_init; got "
-                f"{first.label} and {lw.label}"
-            )
-    return first
-
-
-def _check_models(models: list[RobotModel]) -> RobotModel:
-    first = models[0]
-    for md in models[1:]:
-        same = type(md) is type(first)
-        if same and isinstance(md, UnicycleModel) and isinstance(first, UnicycleModel):
-            same = (md.max_wheel_speed is None) == (first.max_wheel_speed is None) and (
-                md.quantize == first.quantize
-            )
-        if not same:
-            raise ValueError("a batch shares the robot model kind and its actuator options")
-    return first
 
 
 def late_row_index(steps: int, output_every: int, dt: float) -> int:
@@ -259,15 +157,15 @@ def simulate_batch(
     if x0.ndim != 3:
         raise ValueError(f"initial must be (n, d) or (B, n, d), got shape {x0.shape}")
     B, n, d = x0.shape
-    law_list = _per_member(laws, B, "laws")
-    law = _check_laws(law_list)
-    model_list = _per_member(PointModel() if models is None else models, B, "models")
-    model = _check_models(model_list)
+    law_list = per_member(laws, B, "laws")
+    law = check_laws(law_list)
+    model_list = per_member(PointModel() if models is None else models, B, "models")
+    model = check_models(model_list)
     unicycle = isinstance(model, UnicycleModel)
     if d != (3 if unicycle else 2):
         raise ValueError(f"initial states must have {3 if unicycle else 2} columns, got {d}")
-    path_list = _per_member(paths, B, "paths")
-    quant = np.asarray(_per_member(quantization, B, "quantization"), dtype=np.float64)
+    path_list = per_member(paths, B, "paths")
+    quant = np.asarray(per_member(quantization, B, "quantization"), dtype=np.float64)
     steps = round(t_final / dt)
     oe = int(output_every)
     if oe < 1 or steps % oe:
@@ -322,7 +220,7 @@ def simulate_batch(
         block = POINT_BLOCK if fused else BLOCK
     pk = lanes.Packed(
         x0=x0,
-        OFF=_offsets_array(offsets, B, n),
+        OFF=offsets_array(offsets, B, n),
         PAR=PAR,
         FL=FL,
         paths=path_list,
