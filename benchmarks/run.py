@@ -200,6 +200,8 @@ def fleet_table(quick: bool) -> list[dict[str, Any]]:
 
 def paper(quick: bool) -> dict[str, Any]:
     steps = 5000
+    # once compiled: the first call of a process loads the kernels from the disk cache
+    compiled.simulate_batch(PAPER_C, PATH, PAPER, PAPER_Z0, steps * DT, DT)
     one = []
     for _ in range(20):
         r = compiled.simulate_batch(PAPER_C, PATH, PAPER, PAPER_Z0, steps * DT, DT)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import multiprocessing
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from formtrack.sim import simulate
 from formtrack.sweep import (
     RESULT_COLUMNS,
     Param,
+    SweepAborted,
     apply,
     combinations,
     parse_param,
@@ -207,6 +209,33 @@ def test_two_worker_processes_give_the_same_table(tmp_path: Path) -> None:
     two = run_sweep(scenario(), params, tmp_path / "b", workers=2, chunk_size=3)
     assert read(one.results) == read(two.results)
     assert two.plot is not None  # a heatmap for two parameters
+
+
+def test_a_worker_that_dies_stops_the_sweep_with_a_one_line_error_and_it_resumes(
+    tmp_path: Path,
+) -> None:
+    # A real death: once the first chunk is back, every pool process is killed (SIGKILL).
+    params = [parse_param("control.tau=0.05:0.5:24")]
+    out = tmp_path / "s"
+    sim = {**BASE["simulation"], "t_final": 40.0, "engine": "reference"}  # ~0.2 s a chunk
+    long = parse_scenario({**BASE, "simulation": sim})
+
+    def kill(done: int, total: int) -> None:
+        if done >= 1:
+            for child in multiprocessing.active_children():
+                child.kill()
+
+    with pytest.raises(SweepAborted) as info:
+        run_sweep(long, params, out, workers=2, chunk_size=1, plot=False, progress=kill)
+    message = str(info.value)
+    assert message.startswith("a worker process died (killed, or out of memory); ")
+    assert f"of 24 variants are kept in {out}: run the same sweep again to resume" in message
+    assert "\n" not in message
+    kept = len(list((out / "chunks").glob("*.csv")))
+    assert 1 <= kept < 24 and not (out / "results.csv").exists()
+    res = run_sweep(long, params, out, workers=1, chunk_size=1, plot=False)
+    assert (res.chunks_reused, res.chunks_run) == (kept, 24 - kept)
+    assert len(read(res.results)[1]) == 24
 
 
 def test_the_cli_subcommand_runs_a_sweep(

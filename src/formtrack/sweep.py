@@ -21,6 +21,7 @@ import os
 import shutil
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from itertools import product
 from multiprocessing import get_context
@@ -48,6 +49,11 @@ CHUNKS_DIR = "chunks"
 MAX_COMBINATIONS = 10_000_000
 
 Value = float | int | str | bool
+
+
+class SweepAborted(FormtrackError):
+    """The chunks could not all be run (a worker died, a cluster task failed); the chunks
+    finished before are on disk, so running the same sweep again resumes it."""
 
 
 @dataclass(frozen=True)
@@ -320,7 +326,13 @@ def _local_jobs(
             pool.submit(run_chunk, data, threads): index for index, data in payloads
         }
         for fut in as_completed(futures):
-            yield futures[fut], fut.result()
+            try:
+                rows = fut.result()
+            except BrokenProcessPool:
+                for other in futures:
+                    other.cancel()
+                raise SweepAborted("a worker process died (killed, or out of memory)") from None
+            yield futures[fut], rows
 
 
 def _dask_jobs(
@@ -340,7 +352,15 @@ def _dask_jobs(
     try:
         futures = {client.submit(run_chunk, data, pure=False): index for index, data in payloads}
         for fut in dask_completed(list(futures)):  # type: ignore[no-untyped-call]
-            yield futures[fut], fut.result()
+            try:
+                rows = fut.result()
+            except FormtrackError:
+                raise
+            except Exception as exc:  # a lost worker or a failed task, as the cluster saw it
+                raise SweepAborted(
+                    f"--scheduler {scheduler}: a chunk failed ({type(exc).__name__}: {exc})"
+                ) from None
+            yield futures[fut], rows
     finally:
         client.close()  # type: ignore[no-untyped-call]
 
@@ -395,12 +415,18 @@ def run_sweep(
     if progress is not None:
         progress(done, total)
     jobs = _dask_jobs(todo, scheduler) if scheduler else _local_jobs(todo, nworkers)
-    for index, rows in jobs:
-        lines = [[*combos[j].values(), *row] for j, row in zip(chunks[index], rows, strict=True)]
-        _write_csv(_chunk_file(folder, index), header, lines)
-        done += len(rows)
-        if progress is not None:
-            progress(done, total)
+    try:
+        for index, rows in jobs:
+            lines = [[*combos[j].values(), *r] for j, r in zip(chunks[index], rows, strict=True)]
+            _write_csv(_chunk_file(folder, index), header, lines)
+            done += len(rows)
+            if progress is not None:
+                progress(done, total)
+    except SweepAborted as exc:
+        raise SweepAborted(
+            f"{exc}; {done} of {total} variants are kept in {folder}: run the same sweep "
+            "again to resume"
+        ) from None
     table: list[list[str]] = []
     for i in range(len(chunks)):
         table += _read_rows(_chunk_file(folder, i))
