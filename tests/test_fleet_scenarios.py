@@ -249,3 +249,26 @@ def test_metrics_only_agrees_between_engines(tmp_path: Path) -> None:
     np.testing.assert_allclose(
         got["compiled"]["rms_error"], got["reference"]["rms_error"], atol=1e-11
     )
+
+
+def test_a_run_folder_refuses_a_record_too_large_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # 5001 rows x 2100 robots is over the 1e7 robot-rows a trajectory.csv may hold: a
+    # one-line error at once (not an out-of-memory crash at the end), and nothing written.
+    d = base()
+    d["robots"]["count"] = 2100
+    d["simulation"].update(t_final=50.0)
+    f = tmp_path / "fleet.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "formtrack: error: the trajectory would hold 5001 rows x 2100 robots = 1.05e+07 "
+        "robot-rows, more than a run folder takes (1e+07); run with --metrics-only, or raise "
+        "simulation.output_dt\n"
+    )
+    assert not out.exists() and list(tmp_path.iterdir()) == [f]
+    assert main(["run", str(f), "--metrics-only", "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]

@@ -66,6 +66,24 @@ def check_output_folder(folder: Path, force: bool) -> None:
         )
 
 
+#: Most robot-rows (output rows x robots) a run folder's ``trajectory.csv`` may hold: about
+#: 1.2 GB of arrays and 3 GB of CSV for unicycles. Larger runs use ``--metrics-only``.
+MAX_RECORD_ROBOT_ROWS = 10_000_000
+
+
+def check_record_size(scenario: Scenario) -> None:
+    """Refuse a run whose trajectory record would not fit a run folder (a clear error before
+    any work, instead of running out of memory at the end)."""
+    rows = round(scenario.simulation.t_final / scenario.output_dt) + 1
+    n = scenario.n_robots
+    if rows * n > MAX_RECORD_ROBOT_ROWS:
+        raise FormtrackError(
+            f"the trajectory would hold {rows} rows x {n} robots = {rows * n:.3g} robot-rows, "
+            f"more than a run folder takes ({MAX_RECORD_ROBOT_ROWS:.0e}); run with "
+            "--metrics-only, or raise simulation.output_dt"
+        )
+
+
 def run_scenario(
     scenario: Scenario,
     folder: Path | None = None,
@@ -86,6 +104,7 @@ def run_scenario(
     """
     folder = default_folder(scenario) if folder is None else folder
     check_output_folder(folder, force)
+    check_record_size(scenario)
     start = time.perf_counter()
     traj = simulate(scenario, progress)
     wall = time.perf_counter() - start
