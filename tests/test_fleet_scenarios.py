@@ -272,3 +272,21 @@ def test_a_run_folder_refuses_a_record_too_large_before_any_work(
     assert not out.exists() and list(tmp_path.iterdir()) == [f]
     assert main(["run", str(f), "--metrics-only", "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+
+
+def test_the_run_summary_of_a_fleet_names_the_largest_amplitude_not_every_robot(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    d = base()
+    d["robots"]["count"] = 40
+    f = tmp_path / "fleet.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out), "--no-figures"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "steady_state" in ln)
+    amp = json.loads((out / "metrics.json").read_text())["steady_state_amplitude"]
+    worst = int(np.argmax(amp))
+    assert line.split(None, 1)[1] == (
+        f"largest R{worst + 1} {amp[worst]:.4g}  R1 {amp[0]:.4g}  leader R40 {amp[-1]:.4g}  "
+        "(all 40 in metrics.json)"
+    )

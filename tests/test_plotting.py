@@ -212,6 +212,55 @@ def test_save_run_figures(tmp_path: Path, traj: Trajectory) -> None:
         assert path.read_bytes()[:4] == b"\x89PNG"
 
 
+def fleet_trajectory(n: int, worst: int, samples: int = 40) -> Trajectory:
+    """n point robots with known error norms: row i (i + 1) e^(-t) / n, except row ``worst``
+    2 e^(-t)."""
+    t = np.linspace(0.0, 4.0, samples)
+    rng = np.random.default_rng(3)
+    z = rng.normal(size=(samples, n, 2))
+    scale = (np.arange(n) + 1.0) / n
+    scale[worst] = 2.0
+    errors = np.zeros((samples, n, 2))
+    errors[:, :, 0] = scale[None] * np.exp(-t)[:, None]
+    d = np.full((samples, n + 1, 2), 0.1)
+    zeros = np.zeros((samples, 2))
+    return Trajectory(t, zeros, zeros, z, z, np.zeros((samples, n, 2)), errors, d)
+
+
+@pytest.mark.parametrize("n", [10, 11, 2500])
+def test_a_large_fleet_draws_r1_the_leader_and_the_worst_robots_and_says_so(n: int) -> None:
+    traj = fleet_trajectory(n, worst=1)  # row i: (i + 1) e^-t / n, row 1: 2 e^-t
+    rows = plotting.shown_robots(n, traj.errors)
+    if n <= plotting.MAX_SHOWN:
+        assert rows == list(range(n))
+    elif n == 11:  # rows 1-9 in 6 stretches [1, 2] [3, 4] [5, 6] [7] [8] [9]: their worst
+        assert rows == [0, 1, 4, 6, 7, 8, 9, 10]
+        assert plotting.shown_robots(n) == [0, 2, 4, 6, 7, 8, 9, 10]  # no errors: the middles
+    else:  # stretches of 417, 417, 416, ... rows from row 1: row 1, then each one's last row
+        assert rows == [0, 1, 834, 1250, 1666, 2082, 2498, 2499]
+    note = f"(8 of {n} robots: R1, leader, the worst of each stretch between)"
+    ws = plotting.plot_workspace(traj)
+    assert [ln.get_label() for ln in ws.get_lines() if ln.get_label().startswith("R")] == [
+        plotting._robot_label(i, n) for i in rows
+    ]
+    norms = plotting.plot_error_norms(traj)
+    drawn = labelled(norms, "$\\|e_{")
+    assert [ln.get_label() for ln in drawn] == [f"$\\|e_{{{i + 1}}}\\|$" for i in rows]
+    np.testing.assert_allclose(drawn[-1].get_ydata(), np.exp(-traj.t))  # the leader: (n/n) e^-t
+    errs = plotting.plot_errors(traj)
+    deltas = plotting.plot_deltas(traj)
+    if n <= plotting.MAX_SHOWN:
+        assert not any(note in legend_texts(ax) for ax in (ws, norms, errs, deltas))
+        assert len(legend_texts(errs)) == 2 * n
+        return
+    for ax in (ws, norms, errs, deltas):
+        assert note in legend_texts(ax)
+    assert len(legend_texts(errs)) == 2 * len(rows) + 1
+    (worst,) = labelled(norms, "$\\max_i")
+    np.testing.assert_allclose(worst.get_ydata(), 2 * np.exp(-traj.t))
+    assert len(labelled(deltas, "$\\|\\delta")) == len(rows) + 1  # + delta_(n+1)
+
+
 def test_import_and_render_need_no_pyplot_or_backend(tmp_path: Path) -> None:
     code = f"""
 import sys
@@ -232,3 +281,13 @@ print(matplotlib.rcParams._get_backend_or_none())
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "None"  # backend never resolved
     assert (tmp_path / "x.png").stat().st_size > 0
+
+
+def test_a_log_panel_shows_at_most_12_decades() -> None:
+    traj = fleet_trajectory(3, worst=0)
+    traj.errors[:, 1, 0] = np.geomspace(1.0, 1e-90, traj.t.size)  # a wave yet to arrive
+    top = np.linalg.norm(traj.errors, axis=2).max()
+    ax = plotting.plot_error_norms(traj, log=True)
+    assert ax.get_ylim()[0] == pytest.approx(1e-12 * top)
+    traj.errors[:, 1, 0] = np.geomspace(1.0, 1e-3, traj.t.size)  # within: matplotlib's limits
+    assert plotting.plot_error_norms(traj, log=True).get_ylim()[0] < 1e-3

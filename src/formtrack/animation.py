@@ -23,7 +23,7 @@ from matplotlib.patches import Circle as Disc
 
 from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
-from formtrack.plotting import _robot_colors, _robot_label
+from formtrack.plotting import _robot_colors, _robot_label, shown_robots
 
 #: Radius of an iRobot Create's round body (m).
 CREATE_RADIUS = 0.17
@@ -74,6 +74,7 @@ def animate(
     chain = np.append(np.arange(1, n), -1) if parents is None else np.asarray(parents)
     unicycle = traj.states.shape[-1] == 3
     colors = _robot_colors(n)
+    labelled = set(shown_robots(n, traj.errors))
     z = traj.outputs
     rear = traj.states[..., :2]
     idx = _frames(traj.t, fps, speed)
@@ -113,9 +114,8 @@ def animate(
             fronts.append(
                 _disc(ax, Disc((0, 0), FRONT_MARK / 2, fc="white", ec="black", lw=0.6, zorder=4))
             )
-        (dot,) = ax.plot(
-            [], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=_robot_label(i, n)
-        )
+        label = _robot_label(i, n) if i in labelled else None  # a legend of at most 10
+        (dot,) = ax.plot([], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=label)
         dots.append(dot)
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
     ax.legend(loc="upper right", fontsize="small", framealpha=0.85)

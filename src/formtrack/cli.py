@@ -104,14 +104,23 @@ def _summary(result: Any) -> str:
         ("e_tilde", f"{m.e_tilde:.6g}"),
         ("delta_tilde", "-" if m.delta_tilde is None else f"{m.delta_tilde:.6g}"),
         ("final_error_norm", f"{m.final_error_norm:.6g}"),
-        (
-            "steady_state_amplitude",
-            "  ".join(f"R{i + 1} {a:.4g}" for i, a in enumerate(m.steady_state_amplitude)),
-        ),
+        ("steady_state_amplitude", _amplitudes(m.steady_state_amplitude)),
         ("wrote", str(result.folder)),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _amplitudes(amp: Sequence[float], most: int = 10) -> str:
+    """Per-robot amplitudes for the summary: every robot up to ``most``, else the largest,
+    R1 and the leader (the full list is in metrics.json)."""
+    if len(amp) <= most:
+        return "  ".join(f"R{i + 1} {a:.4g}" for i, a in enumerate(amp))
+    worst = max(range(len(amp)), key=amp.__getitem__)
+    return (
+        f"largest R{worst + 1} {amp[worst]:.4g}  R1 {amp[0]:.4g}  leader R{len(amp)} "
+        f"{amp[-1]:.4g}  (all {len(amp)} in metrics.json)"
+    )
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:

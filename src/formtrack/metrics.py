@@ -76,10 +76,12 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     late = t >= t[0] + STEADY_STATE_FROM * t_f
     rms = np.sqrt(np.trapezoid(per_robot**2, t, axis=0) / t_f)
     meta = traj.metadata
+    if "min_inter_robot_distance" in meta:  # the engine's, over every sample
+        closest = float(meta["min_inter_robot_distance"])
+    else:  # over the output rows
+        closest = _grid_min_distance(traj.states[..., :2])
     extra = {
-        "min_inter_robot_distance": float(
-            meta.get("min_inter_robot_distance", _grid_min_distance(traj.states[..., :2]))
-        ),
+        "min_inter_robot_distance": closest,
         "saturated_steps": int(meta.get("saturated_steps", 0)),
     }
     if "dropped_frames" in meta:
@@ -100,11 +102,20 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     )
 
 
+#: Up to this many robots the distances are taken pair by pair (vectorised); above, by k-d tree.
+_PAIRWISE_MAX_N = 64
+
+
 def _grid_min_distance(positions: FloatArray) -> float:
     """Smallest inter-robot distance over the samples of ``positions (T, n, 2)``."""
     T, n, _ = positions.shape
     if n < 2:
         return float("inf")
+    if n > _PAIRWISE_MAX_N:  # a k-d tree per row: O(n log n), not O(n^2)
+        from scipy.spatial import cKDTree
+
+        rows = (cKDTree(p).query(p, k=2)[0][:, 1].min() for p in positions)
+        return float(min(rows))
     best = np.inf
     chunk = max(1, 2_000_000 // (n * n))  # bound the (chunk, n, n) distance block
     for a in range(0, T, chunk):

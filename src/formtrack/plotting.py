@@ -34,6 +34,8 @@ _END_STYLE: dict[str, Any] = {
     "linestyle": "none", "zorder": 4,
 }  # fmt: skip
 _NO_DELTAS = "exact velocities: no estimates"
+#: A log-scale panel shows at most 12 decades below its largest value.
+_LOG_DECADES_FLOOR = 1e-12
 
 
 def _robot_label(i: int, n: int) -> str:
@@ -45,6 +47,49 @@ def _robot_colors(n: int) -> list[tuple[float, float, float, float]]:
     """One colour per robot, identical across panels (tab10; viridis beyond ten robots)."""
     cmap = mpl.colormaps["tab10" if n <= 10 else "viridis"]
     return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+
+
+#: Robots drawn one by one; a larger fleet shows :data:`SHOWN_OF_MANY` of them (R1, the leader,
+#: and the robot whose error norm peaks highest in each equal stretch of the chain between
+#: them) and says so in the legend.
+MAX_SHOWN = 10
+SHOWN_OF_MANY = 8
+
+
+def shown_robots(n: int, errors: FloatArray | None = None) -> list[int]:
+    """Rows of the robots the figures draw one by one, in chain order.
+
+    All of them up to :data:`MAX_SHOWN` robots; else :data:`SHOWN_OF_MANY`: R1 (row 0), the
+    leader (row n - 1), and from each of ``SHOWN_OF_MANY - 2`` equal stretches of the rows
+    between them the one whose ``max_t ||e_i||`` in ``errors`` ``(T, n, 2)`` is largest (the
+    middle of each stretch when no errors are given).
+    """
+    if n <= MAX_SHOWN:
+        return list(range(n))
+    stretches = np.array_split(np.arange(1, n - 1), SHOWN_OF_MANY - 2)
+    if errors is None:
+        picks = [int(rows[len(rows) // 2]) for rows in stretches]
+    else:
+        peak = np.nan_to_num(np.linalg.norm(errors, axis=2).max(axis=0), nan=-1.0)
+        picks = [int(rows[np.argmax(peak[rows])]) for rows in stretches]
+    return [0, *picks, n - 1]
+
+
+def _shown(traj: Trajectory) -> list[tuple[int, tuple[float, float, float, float]]]:
+    """(row, colour) of every robot drawn: :func:`_robot_colors` for a small fleet, tab10 in
+    chain order for the robots drawn of a large one."""
+    n = traj.n_robots
+    if n <= MAX_SHOWN:
+        return list(enumerate(_robot_colors(n)))
+    cmap = mpl.colormaps["tab10"]
+    return [(i, cmap(k)) for k, i in enumerate(shown_robots(n, traj.errors))]
+
+
+def _note_subset(ax: Axes, n: int) -> None:
+    """A legend entry saying which of the ``n`` robots are drawn (none when all are)."""
+    if n > MAX_SHOWN:
+        text = f"({SHOWN_OF_MANY} of {n} robots: R1, leader, the worst of each stretch between)"
+        ax.plot([], [], " ", label=text)
 
 
 def _axes(ax: Axes | None) -> Axes:
@@ -62,6 +107,12 @@ def _time_axes(traj: Trajectory, ax: Axes, ylabel: str, log: bool = False, ncols
     ax.grid(True, alpha=0.3)
     if log:
         ax.set_yscale("log", nonpositive="mask")
+        y = [np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()]
+        y = [v[np.isfinite(v) & (v > 0)] for v in y]
+        top = max((float(v.max()) for v in y if v.size), default=0.0)
+        low = min((float(v.min()) for v in y if v.size), default=0.0)
+        if top > 0 and low < top * _LOG_DECADES_FLOOR:  # round-off, or a wave yet to arrive
+            ax.set_ylim(bottom=top * _LOG_DECADES_FLOOR)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(ncols=ncols, loc="upper right", **_LEGEND_STYLE)
     return ax
@@ -77,12 +128,14 @@ def _plot_components(
     """
     n = traj.n_robots
     styles = ("-", "--", ":", "-.")
-    for i, color in enumerate(_robot_colors(n)):
+    shown = _shown(traj)
+    for i, color in shown:
         for c, (symbol, sub) in enumerate(names):
             label = f"${symbol}_{{{sub}{i + 1}}}$"
             ax.plot(traj.t, data[:, i, c], styles[c % 4], color=color, lw=1.3, label=label)
+    _note_subset(ax, n)
     ax.axhline(0.0, color="black", linewidth=0.8, zorder=0)
-    return _time_axes(traj, ax, ylabel, ncols=min(n, 5))
+    return _time_axes(traj, ax, ylabel, ncols=min(len(shown), 5))
 
 
 def _formation_links(ax: Axes, points: FloatArray, label: str, style: str, color: str) -> None:
@@ -119,10 +172,11 @@ def plot_workspace(traj: Trajectory, ax: Axes | None = None) -> Axes:
     n = traj.n_robots
     z = traj.outputs
     ax.plot(traj.reference[:, 0], traj.reference[:, 1], label="$m(t)$", zorder=3, **_PATH_STYLE)
-    for i, color in enumerate(_robot_colors(n)):
+    for i, color in _shown(traj):
         ax.plot(z[:, i, 0], z[:, i, 1], color=color, linewidth=1.5, label=_robot_label(i, n))
         ax.plot(*z[0, i], markeredgecolor=color, **_START_STYLE)
         ax.plot(*z[-1, i], color=color, **_END_STYLE)
+    _note_subset(ax, n)
     _formation_links(ax, z[0], f"formation, t = {traj.t[0]:g} s", ":", "0.55")
     _formation_links(ax, z[-1], f"formation, t = {traj.t[-1]:g} s", "-", "0.2")
     ax.plot([], [], markeredgecolor="black", label="start", **_START_STYLE)
@@ -172,8 +226,13 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None, log: bool = False
     """
     ax = _axes(ax)
     norms = np.linalg.norm(traj.errors, axis=2)
-    for i, color in enumerate(_robot_colors(traj.n_robots)):
+    n = traj.n_robots
+    for i, color in _shown(traj):
         ax.plot(traj.t, norms[:, i], color=color, lw=1.4, label=rf"$\|e_{{{i + 1}}}\|$")
+    if n > MAX_SHOWN:  # the robots not drawn still count: the worst of all of them
+        label = rf"$\max_i \|e_i\|$ (all {n})"
+        ax.plot(traj.t, norms.max(axis=1), color="0.45", lw=2.4, alpha=0.6, label=label, zorder=1)
+    _note_subset(ax, n)
     return _time_axes(traj, ax, "error norm (m)", log)
 
 
@@ -202,9 +261,12 @@ def plot_deltas(traj: Trajectory, ax: Axes | None = None, log: bool = False) -> 
         ax.text(0.5, 0.5, _NO_DELTAS, transform=ax.transAxes, ha="center", va="center")
         return _time_axes(traj, ax, ylabel)
     norms = np.linalg.norm(traj.deltas, axis=2)
-    for j, color in enumerate([*_robot_colors(traj.n_robots), "black"], start=1):
-        if not np.all(np.isnan(norms[:, j - 1])):
-            ax.plot(traj.t, norms[:, j - 1], color=color, lw=1.4, label=rf"$\|\delta_{{{j}}}\|$")
+    n = traj.n_robots
+    for row, color in [*_shown(traj), (n, (0.0, 0.0, 0.0, 1.0))]:
+        if not np.all(np.isnan(norms[:, row])):
+            j = row + 1
+            ax.plot(traj.t, norms[:, row], color=color, lw=1.4, label=rf"$\|\delta_{{{j}}}\|$")
+    _note_subset(ax, n)
     return _time_axes(traj, ax, ylabel, log)
 
 
@@ -244,7 +306,8 @@ def _lift_legend(fig: Figure, ax: Axes) -> None:
         return
     handles, labels = ax.get_legend_handles_labels()
     legend.remove()
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(handles), **_LEGEND_STYLE)
+    ncols = min(len(handles), 6)  # a fleet's legend wraps onto more rows
+    fig.legend(handles, labels, loc="outside lower center", ncols=ncols, **_LEGEND_STYLE)
 
 
 def _title(traj: Trajectory, title: str | None = None) -> str:
@@ -291,6 +354,14 @@ def figure_run(traj: Trajectory, title: str | None = None) -> Figure:
         plot_commands(traj, axs[1, 1])
     for ax, name in zip(axs.flat, "abcd", strict=True):
         ax.set_title(f"({name})", loc="left", fontsize="medium")
+    if traj.n_robots > MAX_SHOWN:  # the legend below names the robots drawn, once
+        for ax in axs.flat[1:]:
+            handles, labels = ax.get_legend_handles_labels()
+            keep = [(h, lb) for h, lb in zip(handles, labels, strict=True) if "max" in lb]
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            if keep:
+                ax.legend(*zip(*keep, strict=True), loc="upper right", **_LEGEND_STYLE)
     return fig
 
 
