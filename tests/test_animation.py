@@ -5,10 +5,12 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from PIL import Image
 
+from formtrack.animation import _frames
 from formtrack.cli import main
 from formtrack.presets import preset_path
 
@@ -47,3 +49,24 @@ def test_animate_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     if shutil.which("ffmpeg") is None:
         assert main(["animate", str(run), "--out", str(tmp_path / "a.mp4")]) == 2
         assert "MP4 needs ffmpeg" in capsys.readouterr().err
+
+
+def test_a_fleet_animates_a_few_robots_and_the_rest_as_dots(tmp_path: Path) -> None:
+    data = yaml.safe_load(preset_path("fleet-10k-gamma2").read_text())
+    data["robots"]["count"] = 40
+    data["robots"]["layout"]["origin"] = [-19.5, 0.0]
+    data["simulation"].update(t_final=1.6, output_dt=0.2)
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(data))
+    run = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(run), "--no-figures", "--quiet"]) == 0
+    assert main(["animate", str(run), "--fps", "5", "--speed", "1", "--quiet"]) == 0
+    with Image.open(run / "animation.gif") as im:
+        assert im.n_frames == 9  # 0, 0.2, ..., 1.6 s
+
+
+def test_frames_take_the_row_nearest_to_each_frame_time() -> None:
+    t = np.array([0.0, 0.1, 0.25, 0.5])
+    assert _frames(t, fps=5.0, speed=1.0).tolist() == [0, 2, 3]  # 0, 0.2 -> 0.25, 0.4 -> 0.5
+    grid = np.cumsum(np.full(8, 0.2)) - 0.2  # 0 .. 1.4 with rounding in the sums
+    assert _frames(grid, fps=5.0, speed=1.0).tolist() == list(range(8))

@@ -23,7 +23,7 @@ from matplotlib.patches import Circle as Disc
 
 from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
-from formtrack.plotting import _robot_colors, _robot_label, shown_robots
+from formtrack.plotting import _robot_label, _shown
 
 #: Radius of an iRobot Create's round body (m).
 CREATE_RADIUS = 0.17
@@ -36,9 +36,14 @@ def _disc(ax: Axes, disc: Disc) -> Disc:
 
 
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
-    """Row indices of the frames: one every ``speed / fps`` seconds of the run."""
-    times = np.arange(t[0], t[-1] + 1e-12, speed / fps)
-    return np.unique(np.clip(np.searchsorted(t, times), 0, t.shape[0] - 1))
+    """Row indices of the frames: the row nearest to every ``speed / fps`` seconds of the run."""
+    step = speed / fps
+    times = t[0] + step * np.arange(int(np.floor((t[-1] - t[0]) / step + 1e-9)) + 1)
+    right = np.clip(np.searchsorted(t, times), 1, t.shape[0] - 1)
+    nearer_left = (times - t[right - 1]) <= (t[right] - times)
+    return (
+        np.unique(np.where(nearer_left, right - 1, right)) if t.shape[0] > 1 else np.zeros(1, int)
+    )
 
 
 def animate(
@@ -73,8 +78,7 @@ def animate(
     n = traj.n_robots
     chain = np.append(np.arange(1, n), -1) if parents is None else np.asarray(parents)
     unicycle = traj.states.shape[-1] == 3
-    colors = _robot_colors(n)
-    labelled = set(shown_robots(n, traj.errors))
+    drawn = _shown(traj)  # every robot of a small fleet; R1, the leader and a few of a large one
     z = traj.outputs
     rear = traj.states[..., :2]
     idx = _frames(traj.t, fps, speed)
@@ -96,14 +100,17 @@ def animate(
     (m_dot,) = ax.plot([], [], "x", color="black", ms=8, mew=2)
     links = LineCollection([], colors="0.3", linewidths=1.0, zorder=2)
     ax.add_collection(links)
-    trails = [LineCollection([], colors=[c], linewidths=1.6, zorder=1) for c in colors]
+    crowd = None
+    if len(drawn) < n:  # the robots not drawn one by one: one small grey dot each
+        crowd = ax.scatter(z[0, :, 0], z[0, :, 1], s=2, color="0.5", zorder=2, label=f"all {n}")
+    trails = [LineCollection([], colors=[c], linewidths=1.6, zorder=1) for _, c in drawn]
     for tr in trails:
         ax.add_collection(tr)
     bodies: list[Disc] = []
     fronts: list[Disc] = []
     rears: list[Disc] = []
     dots = []
-    for i, c in enumerate(colors):
+    for i, c in drawn:
         if unicycle:
             bodies.append(
                 _disc(ax, Disc((0, 0), CREATE_RADIUS, fc=c, ec="black", alpha=0.35, zorder=3))
@@ -114,8 +121,9 @@ def animate(
             fronts.append(
                 _disc(ax, Disc((0, 0), FRONT_MARK / 2, fc="white", ec="black", lw=0.6, zorder=4))
             )
-        label = _robot_label(i, n) if i in labelled else None  # a legend of at most 10
-        (dot,) = ax.plot([], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=label)
+        (dot,) = ax.plot(
+            [], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=_robot_label(i, n)
+        )
         dots.append(dot)
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
     ax.legend(loc="upper right", fontsize="small", framealpha=0.85)
@@ -125,21 +133,23 @@ def animate(
         k = idx[frame]
         t = traj.t[k]
         first = np.searchsorted(traj.t, t - trail)
-        for i in range(n):
+        for j, (i, color) in enumerate(drawn):
             seg = z[first : k + 1, i]
             if len(seg) > 150:  # a fading trail needs no more points than this
                 seg = np.concatenate([seg[:-1][:: len(seg) // 150], seg[-1:]])
             pairs = np.stack([seg[:-1], seg[1:]], axis=1) if len(seg) > 1 else np.zeros((0, 2, 2))
-            trails[i].set_segments(list(pairs))
+            trails[j].set_segments(list(pairs))
             alpha = np.linspace(0.05, 0.9, max(len(pairs), 1))[: len(pairs)]
-            trails[i].set_alpha(None)
-            trails[i].set_color([(*colors[i][:3], a) for a in alpha])
-            dots[i].set_data([z[k, i, 0]], [z[k, i, 1]])
+            trails[j].set_alpha(None)
+            trails[j].set_color([(*color[:3], a) for a in alpha])
+            dots[j].set_data([z[k, i, 0]], [z[k, i, 1]])
             if unicycle:
-                bodies[i].center = tuple(rear[k, i])
-                rears[i].center = tuple(rear[k, i])
-                fronts[i].center = tuple(z[k, i])
-        links.set_segments([np.stack([z[k, f], z[k, chain[f]]]) for f in followers])
+                bodies[j].center = tuple(rear[k, i])
+                rears[j].center = tuple(rear[k, i])
+                fronts[j].center = tuple(z[k, i])
+        if crowd is not None:
+            crowd.set_offsets(z[k])
+        links.set_segments(list(np.stack([z[k, followers], z[k, chain[followers]]], axis=1)))
         m_dot.set_data([traj.reference[k, 0]], [traj.reference[k, 1]])
         stamp.set_text(f"t = {t:6.2f} s")
         if progress is not None:
