@@ -142,8 +142,12 @@ def cost() -> dict[str, dict[str, float]]:
             raise RuntimeError(f"benchmark fleet of {n}: {int((~res.seen).sum())} robots not found")
         cases[f"{n} steady"] = (lambda tr=tracker, st=tracked, im=image: tr.step(st, im, 0.01), 100)
         cases[f"{n} search"] = (lambda tr=tracker, st=fresh, im=image: tr.step(st, im, 0.01), 20)
+    # Plain arithmetic in the same batches: how much the machine itself slowed down while they
+    # ran (a virtual machine's host, a busy neighbour), to read the medians by.
+    sines = np.linspace(0.0, 1.0, 100_000)
+    cases["reference"] = (lambda: np.sin(sines), 5)
     times = timed(cases)
-    return {
+    out = {
         str(n): {
             "steady_best": times[f"{n} steady"][0],
             "steady_median": times[f"{n} steady"][1],
@@ -152,6 +156,8 @@ def cost() -> dict[str, dict[str, float]]:
         }
         for n in (3, 50)
     }
+    out["reference"] = {"best": times["reference"][0], "median": times["reference"][1]}
+    return out
 
 
 #: The loop's set-ups: (label, emulated hardware in its own process, real-time priority).
@@ -240,13 +246,19 @@ def table(
         "|---|---|---|",
     ]
     for n, c in cst.items():
+        if n == "reference":
+            continue
         lines.append(
             f"| {n} | {c['steady_best']:.3f} / {c['steady_median']:.3f} | "
             f"{c['search_best']:.3f} / {c['search_median']:.3f} |"
         )
+    ref = cst["reference"]
     lines += [
         "",
-        "Targets: <= 0.3 ms (3 robots) and <= 0.8 ms (50 robots).",
+        "Targets: <= 0.3 ms (3 robots) and <= 0.8 ms (50 robots). A reference kernel in the same "
+        f"batches (np.sin of 100 000 doubles) took {ref['best']:.3f} / {ref['median']:.3f} ms "
+        f"(median {ref['median'] / ref['best']:.2f} x best: how much the machine itself slowed "
+        "down meanwhile).",
         "",
         f"**Emulated live loop**, Experiment 1, 3 robots, 125 fps, {duration:g} s in real time "
         "per run (latency: frame available -> wheel commands written to the three ptys; "

@@ -19,10 +19,10 @@ from formtrack.errors import ScenarioError
 from formtrack.runtime.calibration import Calibration
 from formtrack.runtime.camera import FolderCamera
 from formtrack.runtime.clock import VirtualClock
-from formtrack.runtime.marks import find_blobs
+from formtrack.runtime.marks import find_blobs, measure, sample
 from formtrack.runtime.offline import calibrate_image, track_recording
 from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.tracker import Tracker, TrackerParams
+from formtrack.runtime.tracker import Tracker, TrackerParams, _match
 from formtrack.runtime.world import World
 from formtrack.scenario import load_calibration
 
@@ -30,11 +30,13 @@ VIEW = [[-0.13, -0.21], [2.43, 1.71]]  # 2.56 m x 1.92 m on 1024 x 768: 2.5 mm p
 L = 0.15
 
 
-def _camera(tilt: float, dist: list[float] | None, blur: float, noise: float, seed: int = 5):  # type: ignore[no-untyped-def]
+def _camera(
+    tilt: float, dist: list[float] | None, blur: float, noise: float, seed: int = 5, **marks: float
+):  # type: ignore[no-untyped-def]
     geo = CameraGeometry.overhead(VIEW, (1024, 768), 2.5, tilt, dist)
     world = World(np.zeros((3, 3)), 0.25)
     return SyntheticCamera(
-        world, VirtualClock(), geo, 117.0, offset=L, blur=blur, noise=noise, seed=seed
+        world, VirtualClock(), geo, 117.0, offset=L, blur=blur, noise=noise, seed=seed, **marks
     )
 
 
@@ -100,6 +102,83 @@ def test_the_coarse_search_finds_the_same_blobs_as_the_full_frame() -> None:
         assert rough.shape == full.shape
         gap = np.hypot(*(rough[:, None] - full[None]).transpose(2, 0, 1)).min(axis=1)
         assert gap.max() <= step  # good to the sampling step, for measure() to refine
+
+
+@pytest.mark.parametrize("shape", [(768, 1024), (37, 50), (9, 8)])
+def test_sampling_reads_every_step_th_pixel(shape: tuple[int, int]) -> None:
+    image = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+    for step in (1, 2, 3, 4, 8):
+        np.testing.assert_array_equal(sample(image, step), image[::step, ::step])
+        # a view whose rows are not contiguous takes the strided copy
+        np.testing.assert_array_equal(sample(image[:, ::2], step), image[:, ::2][::step, ::step])
+
+
+def test_the_search_finds_every_robot_of_a_tilted_blurred_noisy_fleet() -> None:
+    # 30 robots (the search labels components) and 12 (it traces contours), 0.4 m apart at
+    # random headings, on the hardest frames of the accuracy benchmark: every robot found,
+    # sub-millimetre, in the first frame
+    x, y = np.meshgrid(0.1 + 0.4 * np.arange(6), 0.05 + 0.36 * np.arange(5))
+    rng = np.random.default_rng(4)
+    cam = _camera(12.0, [-0.08, 0.02, 0, 0, 0], 1.2, 3.0)
+    for n in (30, 12):
+        truth = np.column_stack(
+            [x.ravel()[:n], y.ravel()[:n], rng.uniform(-np.pi, np.pi, n)]
+        ) + np.column_stack([rng.uniform(-0.02, 0.02, (n, 2)), np.zeros(n)])
+        tracker = Tracker(cam.calibration, TrackerParams(L), n)
+        assert tracker.search_step == 4
+        _, result = tracker.step(tracker.initial_state(truth + 0.02), cam.render(truth), 0.0)
+        assert result.searched and result.seen.all()
+        assert np.hypot(*(result.poses[:, :2] - truth[:, :2]).T).max() < 1e-3
+        assert np.degrees(np.abs(result.poses[:, 2] - truth[:, 2]).max()) < 0.5
+
+
+def test_small_marks_make_the_search_sample_finer() -> None:
+    # A front mark must hold samples with room to spare: 16 pixels across (0.04 m at 2.5 mm
+    # per pixel) allows every 4th pixel, 8 pixels (0.02 m) every 2nd, 4 pixels every pixel.
+    truth = np.array([[0.5, 0.5, 0.4], [1.3, 1.1, -2.0], [2.0, 0.4, 1.2]])
+    for front, rear, step in [(0.04, 0.06, 4), (0.02, 0.035, 2), (0.01, 0.03, 1)]:
+        params = TrackerParams(L, rear_diameter=rear, front_diameter=front)
+        cam = _camera(0.0, None, 0.8, 2.0, rear_diameter=rear, front_diameter=front)
+        tracker = Tracker(cam.calibration, params, 3)
+        assert tracker.search_step == step
+        _, result = tracker.step(tracker.initial_state(truth), cam.render(truth), 0.0)
+        assert result.searched and result.seen.all()
+        assert np.hypot(*(result.poses[:, :2] - truth[:, :2]).T).max() < 1e-3
+
+
+def test_measuring_few_or_many_windows_gives_the_same_marks() -> None:
+    # numpy weighs a few windows, OpenCV many: the same numbers
+    cam = _camera(12.0, [-0.08, 0.02, 0, 0, 0], 1.2, 3.0)
+    image = cam.render(_random_poses(np.random.default_rng(8), 3))
+    centres = find_blobs(image, 100, 4)
+    few = measure(image, centres, 20, 50)
+    many = measure(image, np.tile(centres, (30, 1)), 20, 50)
+    assert centres.shape[0] * 41 * 41 < 32768 < many.uv.shape[0] * 41 * 41
+    k = centres.shape[0]
+    np.testing.assert_allclose(many.uv[:k], few.uv, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(many.area[:k], few.area, rtol=1e-12)
+    np.testing.assert_array_equal(many.ok[:k], few.ok)
+    assert few.ok.all()
+
+
+def test_matching_takes_the_admissible_pairs_and_solves_only_when_they_compete() -> None:
+    from scipy.optimize import linear_sum_assignment
+
+    rng = np.random.default_rng(6)
+    for _ in range(300):
+        r, c = rng.integers(1, 7, 2)
+        cost = rng.uniform(0, 1, (r, c))
+        cost[rng.uniform(size=(r, c)) < 0.15] = np.nan  # never a match
+        limit = rng.uniform(0.05, 0.6)
+        i, j = _match(cost, limit)
+        big = np.where(cost <= limit, cost, 1e9)
+        ri, ci = linear_sum_assignment(big)
+        keep = big[ri, ci] < 1e9
+        np.testing.assert_array_equal(i, ri[keep])
+        np.testing.assert_array_equal(j, ci[keep])
+    # a row limit per row (the gate grows with the time a robot was missing)
+    i, j = _match(np.array([[0.1, 0.2], [0.15, 0.5]]), np.array([[0.12], [0.3]]))
+    assert i.tolist() == [0] and j.tolist() == [0]  # both want column 0: the cheaper wins
 
 
 def test_a_large_fleet_is_acquired_in_one_frame() -> None:

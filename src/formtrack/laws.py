@@ -17,6 +17,7 @@ the parent's filter estimate phi_(i+1).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -117,15 +118,31 @@ def control(
     u : (..., n, 2) array, m/s
     """
     v_path = np.asarray(v_path, dtype=np.float64)
-    u = -law.gains(formation)[:, None] * formation.errors(z, m)
+    u = _negated_gains(law, formation) * formation.errors(z, m)
+    if law.name == "gamma1":  # the leader and every follower add the path velocity
+        u += v_path[..., None, :]
+        return u
+    if law.name == "gamma2" and v_robots is not None:
+        v = np.asarray(v_robots, dtype=np.float64)
+        if v.shape == u.shape:  # the leader adds the path velocity, a follower its parent's
+            u += formation.parent_values(v, v_path)
+            return u
+        u[..., formation.leader, :] += v_path
+        f = formation.followers
+        u[..., f, :] += v[..., formation.parents[f], :]
+        return u
     u[..., formation.leader, :] += v_path
-    f = formation.followers
-    if law.name == "gamma1":
-        u[..., f, :] += v_path[..., None, :]
-    elif law.name == "gamma2":
-        if v_robots is None:
-            if law.approximate:
-                raise ValueError("gamma2 with approximate velocities needs v_robots")
-            return formation.accumulate(u)
-        u[..., f, :] += np.asarray(v_robots, dtype=np.float64)[..., formation.parents[f], :]
+    if law.name == "gamma2":
+        if law.approximate:
+            raise ValueError("gamma2 with approximate velocities needs v_robots")
+        return formation.accumulate(u)
     return u
+
+
+@lru_cache(maxsize=64)
+def _negated_gains(law: Law, formation: Formation) -> FloatArray:
+    """``(n, 1)`` read-only ``-law.gains(formation)``, worked out once per law and formation
+    (the live loop evaluates the law every few milliseconds)."""
+    g = -law.gains(formation)[:, None]
+    g.setflags(write=False)
+    return g

@@ -93,8 +93,9 @@ def wheel_speeds(vw: npt.ArrayLike, r: float, L: float) -> FloatArray:
     c = np.asarray(vw, dtype=np.float64)
     v, w = c[..., 0], c[..., 1]
     out = np.empty(c.shape)
-    np.add(v / r, L / (2 * r) * w, out=out[..., 0])
-    np.subtract(v / r, L / (2 * r) * w, out=out[..., 1])
+    forward, turn = v / r, L / (2 * r) * w
+    np.add(forward, turn, out=out[..., 0])
+    np.subtract(forward, turn, out=out[..., 1])
     return out
 
 
@@ -117,6 +118,8 @@ def saturate_wheels(wheels: npt.ArrayLike, limit: float) -> tuple[FloatArray, Bo
     ww = np.asarray(wheels, dtype=np.float64)
     peak = np.maximum.reduce(np.abs(ww), axis=-1)
     over = peak > limit
+    if not np.logical_or.reduce(over, axis=None):  # nothing to scale (the usual case)
+        return ww.copy(), over
     scale = np.where(over, limit / np.where(over, peak, 1.0), 1.0)
     return ww * scale[..., None], over
 
@@ -199,9 +202,10 @@ class UnicycleModel:
     def _limited(self, vw: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
         """``[v, w]``, wheel speeds and saturated mask after the wheel limit and quantisation."""
         wheels = self.wheels(vw)
-        saturated = np.zeros(vw.shape[:-1], dtype=bool)
         if self.max_wheel_speed is not None:
             wheels, saturated = saturate_wheels(wheels, self.max_wheel_speed)
+        else:
+            saturated = np.zeros(vw.shape[:-1], dtype=bool)
         if self.quantize:
             wheels = quantize_wheels(wheels, self.wheel_radius)
         return body_speeds(wheels, self.wheel_radius, self.axle_length), wheels, saturated

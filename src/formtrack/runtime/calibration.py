@@ -130,7 +130,11 @@ class Calibration:
     def to_world(self, pixels: npt.ArrayLike) -> FloatArray:
         """Recorded pixels ``(k, 2)`` (u right, v down) to floor points ``(k, 2)`` (m)."""
         A, b = self._to_world_affine
-        q = self.undistort(pixels) @ A + b  # apply_homography(self.inverse, ...)
+        p = pixels
+        if not isinstance(p, np.ndarray) or p.ndim != 2 or p.shape[1] != 2 or self.K is not None:
+            p = self.undistort(pixels)  # (the tracker's rows without a lens model skip this)
+        q = p @ A
+        q += b  # apply_homography(self.inverse, ...)
         return q[:, :2] / q[:, 2:3]
 
     def to_image(self, world: npt.ArrayLike) -> FloatArray:

@@ -17,9 +17,10 @@ frame with no robot at all is skipped like a dropped frame. The memory is explic
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -31,8 +32,14 @@ from formtrack.models import UnicycleModel
 from formtrack.paths import Path
 from formtrack.safety import avoidance
 
+_SUM = np.add.reduce  # ufunc reductions: ndarray.sum() and .any() have Python wrappers
+_ANY = np.logical_or.reduce
 
-def _constant(a: FloatArray) -> FloatArray:
+
+_A = TypeVar("_A", bound=np.ndarray)
+
+
+def _constant(a: _A) -> _A:
     a.setflags(write=False)
     return a
 
@@ -65,6 +72,16 @@ class ControllerConfig:
         mask = self.law.estimated_robots(self.formation)
         mask.setflags(write=False)
         return mask
+
+    @cached_property
+    def estimates_robots(self) -> bool:
+        """True when the law estimates some robot's velocity."""
+        return bool(self.estimated.any())
+
+    @cached_property
+    def nobody(self) -> BoolArray:
+        """Read-only ``(n,)`` False: no robot held."""
+        return _constant(np.zeros(self.formation.n, dtype=bool))
 
     @cached_property
     def tau(self) -> float:
@@ -141,44 +158,51 @@ def step(
 ) -> tuple[ControllerState, ControllerOutput]:
     """One frame: measured ``poses (n, 3)`` (NaN rows: not seen) at time ``t`` (s)."""
     law, model = config.law, config.model
-    seen = ~np.isnan(poses[:, 0])
-    everyone = bool(np.logical_and.reduce(seen))
-    if not everyone and not np.logical_or.reduce(seen):
-        n = poses.shape[0]
-        phi, phi_m = config.no_estimate
-        wheels = _wheels(model, state.command)
-        held = np.ones(n, dtype=bool)
-        return state, ControllerOutput(
-            state.command, wheels, np.zeros((n, 2)), phi, phi_m, np.zeros(n, bool), held
-        )
-    measured = poses if everyone else np.where(seen[:, None], poses, state.poses)
+    seen: BoolArray | None = None  # None: every robot seen (one reduction tells)
+    measured = poses
+    if math.isnan(_SUM(poses[:, 0])):
+        seen = ~np.isnan(poses[:, 0])
+        if not _ANY(seen):
+            n = poses.shape[0]
+            phi, phi_m = config.no_estimate
+            wheels = _wheels(model, state.command)
+            held = np.ones(n, dtype=bool)
+            return state, ControllerOutput(
+                state.command, wheels, np.zeros((n, 2)), phi, phi_m, np.zeros(n, bool), held
+            )
+        measured = np.where(seen[:, None], poses, state.poses)
     m, dm, _ = config.path.jet(t)
     z = model.outputs(measured)
     eta, eta_m = state.eta, state.eta_m
     if law.approximate:
         elapsed = t - state.last_t
-        est = config.estimated
-        eta, phi_est = filter_step(eta, z[est], elapsed, config.tau)
         eta_m, phi_m = filter_step(eta_m, m, elapsed, config.tau)
-        phi = np.full(z.shape, np.nan)
-        phi[est] = phi_est
+        phi = config.no_estimate[0].copy()
+        if config.estimates_robots:
+            est = config.estimated
+            eta, phi_est = filter_step(eta, z[est], elapsed, config.tau)
+            phi[est] = phi_est
         v_path = phi_m
     else:
         phi, phi_m = config.no_estimate
         v_path = dm
-    v_robots = np.nan_to_num(phi) if config.shares_estimates else None
+    # gamma2 reads the estimates of the robots that are followed; the NaN rows of the others
+    # are not read
+    v_robots = phi if config.shares_estimates else None
     u_bar = control(law, config.formation, z, m, v_path, v_robots)
     if config.avoidance_radius > 0:  # the term is zero when off
         u_bar = u_bar + avoidance(z, config.avoidance_radius, config.avoidance_gain)
     command, wheels, saturated = model.command_wheels(measured, u_bar)
-    if everyone:
+    if seen is None:
         wheels *= model.wheel_radius  # rim speeds (m/s)
-    else:
+        held = config.nobody
+    else:  # a robot not seen keeps its last command
         command = np.where(seen[:, None], command, state.command)
-        wheels = _wheels(model, command)
+        wheels = np.where(seen[:, None], wheels * model.wheel_radius, _wheels(model, command))
         saturated = saturated & seen
+        held = ~seen
     new = ControllerState(eta, eta_m, t, measured, command)
-    out = ControllerOutput(command, wheels, u_bar, phi, phi_m, saturated, ~seen)
+    out = ControllerOutput(command, wheels, u_bar, phi, phi_m, saturated, held)
     return new, out
 
 

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -19,6 +20,9 @@ from functools import cache
 import numpy as np
 
 from formtrack._types import FloatArray, IntArray
+
+_SUM = np.add.reduce  # ufunc reductions: ndarray.min() and friends have Python wrappers
+_MIN = np.minimum.reduce
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,17 +57,17 @@ def check_frame(
     last_seen : (n,) time each robot was last seen (s)
     l : offset of the controlled point (m)
     """
-    unseen = t - last_seen
-    worst = int(unseen.argmax())
-    if unseen[worst] > limits.watchdog_timeout:
+    # Quick tests first (a few reductions); the offender is looked for only on a stop.
+    if t - _MIN(last_seen) > limits.watchdog_timeout:
+        unseen = t - last_seen
+        worst = int(unseen.argmax())
         return (
             f"watchdog: robot {worst + 1} not seen for {unseen[worst]:.3f} s "
             f"(live.safety.watchdog_timeout {limits.watchdog_timeout:g} s)"
         )
-    # Quick tests first (a few numpy calls); the offender is looked for only on a stop.
-    seen = ~np.isnan(poses[:, 0])
-    rows = _rows(poses.shape[0]) if np.logical_and.reduce(seen) else np.flatnonzero(seen)
-    p = poses if rows.size == poses.shape[0] else poses[rows]
+    everyone = not math.isnan(_SUM(poses[:, 0]))
+    rows = _rows(poses.shape[0]) if everyone else np.flatnonzero(~np.isnan(poses[:, 0]))
+    p = poses if everyone else poses[rows]
     if limits.arena is not None and rows.size:
         rear = p[:, :2]
         alpha = np.empty_like(rear)
@@ -83,10 +87,10 @@ def check_frame(
                     )
     if limits.min_distance > 0 and rows.size > 1:
         i, j = _pairs(rows.size)
-        diff = p[i, :2] - p[j, :2]
+        diff = p[i] - p[j]
         d = np.hypot(diff[:, 0], diff[:, 1])
-        q = int(d.argmin())
-        if d[q] < limits.min_distance:
+        if _MIN(d) < limits.min_distance:
+            q = int(d.argmin())
             a, b = sorted((int(rows[i[q]]) + 1, int(rows[j[q]]) + 1))
             return (
                 f"collision risk: robots {a} and {b} are {d[q]:.3f} m apart "

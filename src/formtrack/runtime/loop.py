@@ -17,6 +17,7 @@ error), every robot is stopped first, then the log is closed. The result holds t
 from __future__ import annotations
 
 import gc
+import math
 import os
 import signal
 import threading
@@ -37,6 +38,8 @@ from formtrack.runtime.guard import SafetyLimits, StallWatchdog, check_frame
 from formtrack.runtime.interfaces import PoseSource, RobotLink
 from formtrack.runtime.runlog import RunLog
 from formtrack.safety import min_distance
+
+_SUM = np.add.reduce  # a ufunc reduction: ndarray.sum() has a Python wrapper
 
 
 @dataclass(frozen=True)
@@ -304,6 +307,8 @@ def _loop(
     n = config.formation.n
     dl = settings.deadlines
     last_seen = np.full(n, -np.inf)
+    everyone = np.ones(n, dtype=bool)
+    everyone.setflags(write=False)
     first = np.full((n, 3), np.nan)
     state = None
     t0: float | None = None
@@ -316,8 +321,12 @@ def _loop(
         t0 = t_abs if t0 is None else t0
         t = t_abs - t0
         info = source.info
-        seen = ~np.isnan(poses[:, 0])
-        last_seen[seen] = t
+        if math.isnan(_SUM(poses[:, 0])):  # somebody not seen
+            seen = ~np.isnan(poses[:, 0])
+            last_seen[seen] = t
+        else:
+            seen = everyone
+            last_seen.fill(t)
         c0 = time.perf_counter_ns()
         if state is None:  # wait until every robot has been seen once
             first[seen] = poses[seen]

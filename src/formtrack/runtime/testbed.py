@@ -15,7 +15,11 @@ them in a child process (:class:`Testbed`):
   slot) on a pipe; the loop's :class:`SharedFrameCamera` takes the newest frame announced,
   copies it out (the capture step) and checks that the slot was not rewritten meanwhile (a
   sequence lock);
-* each slot's header carries the frame's time and the robots' true poses (``truth.csv``).
+* each slot's header carries the frame's time and the robots' true poses (``truth.csv``);
+* with two CPUs or more, the child runs on the last one and the loop's thread on the others
+  (:func:`split_cpus`): woken by the loop's writes to their ptys, the emulated Creates would
+  otherwise run on the loop's CPU (Linux places a woken thread near its waker) and hold the
+  loop up in the middle of sending, which a lab's robots, on radios of their own, never do.
 
 The child renders nothing until the loop's first read (so fault times count from the run's
 first frame, as in one process), ignores Ctrl-C (the loop stops the robots first), and exits
@@ -25,6 +29,7 @@ when told to or when the loop's process is gone (its pipe breaks).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import mmap
 import os
@@ -34,6 +39,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -74,6 +80,8 @@ class TestbedSpec:
     model, update_period, flush_interval : the emulated Creates'
     hide : ``(robot, at, until)`` occlusions (0-based robot; run times in s; until None: on)
     unplug : ``(robot, at)`` links pulled at run time ``at`` (s)
+    cpus : the CPUs the child runs on, the loop's thread keeping to the others; None: as
+        :func:`split_cpus` says
     """
 
     poses: FloatArray
@@ -93,6 +101,7 @@ class TestbedSpec:
     flush_interval: float = 0.2
     hide: list[tuple[int, float, float | None]] = field(default_factory=list)
     unplug: list[tuple[int, float]] = field(default_factory=list)
+    cpus: tuple[int, ...] | None = None
 
     @property
     def n(self) -> int:
@@ -119,6 +128,17 @@ def _shm_dir() -> str | None:
     return "/dev/shm" if Path("/dev/shm").is_dir() else None
 
 
+def split_cpus() -> tuple[set[int], set[int]] | None:
+    """CPUs for the loop and for the test bed: the last CPU this process may use for the test
+    bed, the others for the loop; None with one CPU (or where affinity cannot be set)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    return set(cpus[:-1]), {cpus[-1]}
+
+
 class Testbed:
     """The emulated robots and camera of ``spec``, running in a child process.
 
@@ -128,6 +148,15 @@ class Testbed:
     """
 
     def __init__(self, spec: TestbedSpec) -> None:
+        self._loop_cpus: set[int] | None = None
+        self._pinned: tuple[int, set[int]] | None = None  # the loop's thread and its CPUs
+        if spec.cpus is None:
+            split = split_cpus()
+            if split is not None:
+                self._loop_cpus = split[0]
+                spec = dataclasses.replace(spec, cpus=tuple(sorted(split[1])))
+        elif hasattr(os, "sched_getaffinity"):
+            self._loop_cpus = os.sched_getaffinity(0) - set(spec.cpus) or None
         self.spec = spec
         w, h = spec.geometry.resolution
         self.shape = (h, w)
@@ -142,13 +171,14 @@ class Testbed:
             os.close(fd)
         frames_r, frames_w = os.pipe()
         control_r, control_w = os.pipe()
+        cpus = ",".join(str(c) for c in spec.cpus or ())
         self._frames = Connection(frames_r, writable=False)
         self._control = Connection(control_w, readable=False)
         try:
             # A fresh interpreter (not fork: the loop's process may hold threads and locks;
             # not multiprocessing's spawn: it would re-run the caller's main script).
             self._proc: subprocess.Popen[bytes] | None = subprocess.Popen(
-                [sys.executable, "-c", _CHILD, str(frames_w), str(control_r)],
+                [sys.executable, "-c", _CHILD, str(frames_w), str(control_r), cpus],
                 stdin=subprocess.PIPE,
                 pass_fds=(frames_w, control_r),
             )
@@ -184,6 +214,15 @@ class Testbed:
         """The robots' true poses in the last frame read (``t`` is that frame's time)."""
         return self._truth
 
+    def keep_loop_apart(self) -> None:
+        """Keep the calling thread (the loop's) off the child's CPUs until :meth:`close`."""
+        if self._loop_cpus is None or self._pinned is not None:
+            return
+        before = os.sched_getaffinity(0)
+        with contextlib.suppress(OSError):  # only a speed-up
+            os.sched_setaffinity(0, self._loop_cpus)
+            self._pinned = (threading.get_native_id(), before)
+
     def send(self, message: str) -> None:
         """Tell the child ``"start"`` (render frames from now) or ``"stop"``."""
         with contextlib.suppress(OSError):
@@ -203,6 +242,10 @@ class Testbed:
         for conn in (getattr(self, "_frames", None), getattr(self, "_control", None)):
             if conn is not None:
                 conn.close()
+        pinned, self._pinned = getattr(self, "_pinned", None), None
+        if pinned is not None:
+            with contextlib.suppress(OSError):  # the loop's thread may be gone
+                os.sched_setaffinity(pinned[0], pinned[1])
         self.ring = None  # type: ignore[assignment]
         self.camera = None  # type: ignore[assignment]
         if getattr(self, "_map", None) is not None:
@@ -232,6 +275,7 @@ class SharedFrameCamera:
         stopped)."""
         bed = self._bed
         if not self._started:
+            bed.keep_loop_apart()
             bed.send("start")
             self._started = True
         ring = bed.ring
@@ -270,11 +314,21 @@ class SharedFrameCamera:
 
 # ---------------------------------------------------------------------- the child process
 
-_CHILD = "from formtrack.runtime.testbed import child_main; child_main()"
+# The child takes its CPUs (argv[3], e.g. "1" or "2,3"; "" for any) before anything is
+# imported: the threads numpy's BLAS and OpenCV start on import inherit them. (Only a speed-up:
+# a system that refuses it runs the child anywhere.)
+_CHILD = """import contextlib, os, sys
+if sys.argv[3]:
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, {int(c) for c in sys.argv[3].split(",")})
+from formtrack.runtime.testbed import child_main
+child_main()
+"""
 
 
 def child_main() -> None:
-    """Entry point of the child: ``python -c _CHILD FRAMES_FD CONTROL_FD``, the spec on stdin."""
+    """Entry point of the child: ``python -c _CHILD FRAMES_FD CONTROL_FD CPUS``, the spec on
+    stdin."""
     spec, path = pickle.loads(sys.stdin.buffer.read())
     frames = Connection(int(sys.argv[1]), readable=False)
     control = Connection(int(sys.argv[2]), writable=False)

@@ -29,16 +29,20 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from formtrack._types import BoolArray, FloatArray
+from formtrack._types import BoolArray, FloatArray, IntArray
 from formtrack.runtime.calibration import Calibration
 from formtrack.runtime.interfaces import UInt8Array
-from formtrack.runtime.marks import find_blobs, measure
+from formtrack.runtime.marks import Measured, find_blobs, measure
 
 #: Largest speed a robot's marks can move (m/s): the Create's 0.5 m/s.
 MAX_SPEED = 0.5
 _BIG = 1e9
 # ufunc reductions: ndarray.all() and friends go through a Python wrapper first
 _ALL = np.logical_and.reduce
+_ANY = np.logical_or.reduce
+_SUM = np.add.reduce
+_MIN = np.minimum.reduce
+_MAX = np.maximum.reduce
 _CELL = 16  # pixels per cell of the pixel-size map
 _LABEL_FROM = 20  # robots from which labelling finds the blobs faster than contours
 
@@ -102,9 +106,11 @@ class TrackResult(NamedTuple):
 
 
 class _Windows(NamedTuple):
-    """Robots measured in their tracking windows: ``good (r,)``, rear points ``(r, 2)``,
-    headings ``(r,)``, mark pixels ``(2 r, 2)``, detections ``(2 r, 5)``."""
+    """Robots measured in their tracking windows: ``all_good`` (every robot confirmed),
+    ``good (r,)``, rear points ``(r, 2)``, headings ``(r,)``, mark pixels ``(2 r, 2)``,
+    detections ``(2 r, 5)``."""
 
+    all_good: bool
     good: BoolArray
     rear: FloatArray
     heading: FloatArray
@@ -120,9 +126,11 @@ class Tracker:
         self.low = max(1, params.threshold // 2)
         self.split = 0.5 * (params.rear_diameter + params.front_diameter)
         self.tolerance = params.pair_tolerance * params.offset
-        self._size_map = self._pixel_size_map()
-        self._last_cell = (self._size_map.shape[1] - 1, self._size_map.shape[0] - 1)
-        finest, coarsest = float(self._size_map.min()), float(self._size_map.max())
+        size_map = self._pixel_size_map()
+        # diameter = sqrt(area * 4 / pi) * pixel size: the map holds 4 / pi * pixel size^2
+        self._area_map = size_map * size_map * (4 / np.pi)
+        self._last_cell = np.array([size_map.shape[1] - 1, size_map.shape[0] - 1], np.intp)
+        finest, coarsest = float(size_map.min()), float(size_map.max())
         reach = 1.2 * params.rear_diameter / 2 + params.max_step
         self.half = math.ceil(reach / finest) + 4
         # The search samples every `search_step`-th pixel: the front mark must hold samples
@@ -135,20 +143,31 @@ class Tracker:
             2 * self.search_step * math.sqrt(2) <= smallest / 2 and 2 * self.search_step <= slack
         ):
             self.search_step *= 2
-        # The search's windows need no room for motion, only for the rough centre's error.
+        # The search's windows need no room for motion, only for the rough centre's error:
+        # a sampled blob's box centre is within step / 2 (and a little, for the curved edge)
+        # of the mark's, and rounding it to a pixel adds 1 / 2.
         rear_px = 1.2 * params.rear_diameter / 2 / finest
-        self.search_half = min(self.half, math.ceil(rear_px) + self.search_step + 1)
+        self.search_half = min(self.half, math.ceil(rear_px) + (self.search_step + 1) // 2 + 1)
+        self._sizes = (0.5 * params.front_diameter, 1.5 * params.rear_diameter)
+        # a rear and a front mark pair at a distance in [l - tolerance, l + tolerance]
+        self._pair_distances = (params.offset - self.tolerance, params.offset + self.tolerance)
+        # what every frame needs, allocated once
+        self._nan_poses = np.full((n, 3), np.nan)
+        self._nan_marks = np.full((n, 2, 2), np.nan)
+        self._ones = np.ones(n)
+        self._everyone = np.ones(n, dtype=bool)
+        self._everyone.setflags(write=False)
 
     def warm_up(self) -> None:
         """Run the search and the windows once on a blank frame, so that the first real frame
         does not pay for OpenCV's, BLAS's and the allocator's first calls."""
         w, h = self.calibration.resolution or (1024, 768)
         blank = np.zeros((h, w), np.uint8)
-        find_blobs(blank, self.params.threshold)
+        find_blobs(blank, self.params.threshold, self.search_step, self.n >= _LABEL_FROM)
         for half in (self.half, self.search_half):
             m = measure(blank, np.array([[w / 2, h / 2], [w / 3, h / 3]]), half, self.low)
-        self._world(m.uv, np.ones(2))
-        linear_sum_assignment(np.ones((2, 2)))
+        self._detections(m)
+        _match(np.array([[0.0, 1.0], [1.0, 0.0]]), 2.0)
 
     def initial_state(self, poses: FloatArray | None = None) -> TrackState:
         """The state before the first frame: ``poses (n, 3)`` are where robots should be."""
@@ -160,21 +179,22 @@ class Tracker:
     ) -> tuple[TrackState, TrackResult]:
         """Find the robots in ``image`` taken at time ``t`` (s)."""
         n = self.n
-        known = ~np.isnan(state.marks[:, 0, 0])
-        everyone = bool(_ALL(known))
+        everyone = not math.isnan(_SUM(state.marks.reshape(-1)))  # every robot's marks known
         win = self._windows(image, state.marks.reshape(-1, 2)) if everyone else None
-        if win is not None and _ALL(win.good):  # the steady state: all confirmed in windows
+        if win is not None and win.all_good:  # the steady state: all confirmed in windows
             poses = np.empty((n, 3))
             poses[:, :2] = win.rear
-            poses[:, 2] = _continuous(win.heading, state.poses[:, 2])
-            new = TrackState(poses.copy(), win.uv.reshape(n, 2, 2), np.full(n, float(t)))
-            return new, TrackResult(poses, np.ones(n, dtype=bool), win.detections, False)
-        poses = np.full((n, 3), np.nan)
-        marks = np.full((n, 2, 2), np.nan)
+            # every robot was found in the last frame: its heading there is known
+            poses[:, 2] = _unwrap(win.heading, state.poses[:, 2])
+            new = TrackState(poses.copy(), win.uv.reshape(n, 2, 2), self._ones * t)
+            return new, TrackResult(poses, self._everyone, win.detections, False)
+        poses = self._nan_poses.copy()
+        marks = self._nan_marks.copy()
         found = np.zeros(n, dtype=bool)
         detections: list[FloatArray] = []
-        if everyone or known.any():
-            rows = np.flatnonzero(known)
+        known = ~np.isnan(state.marks[:, 0, 0])
+        if everyone or _ANY(known):
+            rows = known.nonzero()[0]
             if win is None:
                 win = self._windows(image, state.marks[rows].reshape(-1, 2))
             good = win.good
@@ -184,10 +204,10 @@ class Tracker:
             marks[hit] = win.uv.reshape(-1, 2, 2)[good]
             found[hit] = True
             detections.append(win.detections)
-        searched = not found.all()
+        searched = not _ALL(found)
         if searched:
             self._search(state, image, t, poses, marks, found, detections)
-        poses[found, 2] = _continuous(poses[found, 2], state.poses[found, 2])
+        poses[:, 2] = _continuous(poses[:, 2], state.poses[:, 2])  # NaN rows stay NaN
         new = TrackState(
             np.where(found[:, None], poses, state.poses),
             marks,
@@ -199,20 +219,28 @@ class Tracker:
     def _windows(self, image: UInt8Array, centres: FloatArray) -> _Windows:
         """Measure each robot's [rear, front] marks in windows at ``centres (2 r, 2)``."""
         m = measure(image, centres, self.half, self.low)
-        xy, diam = self._world(m.uv, m.area)
-        pairs = xy.reshape(-1, 2, 2)
-        delta = pairs[:, 1] - pairs[:, 0]
-        d = diam.reshape(-1, 2)
-        ok = m.ok.reshape(-1, 2)
-        good = ok[:, 0] & ok[:, 1]
-        good &= d[:, 0] > self.split
-        good &= d[:, 1] < self.split
-        good &= np.abs(np.hypot(delta[:, 0], delta[:, 1]) - self.params.offset) <= self.tolerance
-        det = np.empty((m.uv.shape[0], 5))
-        det[:, :2] = m.uv
-        det[:, 2:4] = xy
-        det[:, 4] = diam
-        return _Windows(good, pairs[:, 0], np.arctan2(delta[:, 1], delta[:, 0]), m.uv, det)
+        det = self._detections(m)
+        rear, front = det[0::2], det[1::2]
+        delta = front[:, 2:4] - rear[:, 2:4]
+        dist = np.hypot(delta[:, 0], delta[:, 1])
+        split, (near, far) = self.split, self._pair_distances
+        # Whole marks of the right sizes at the right distance: first for all robots at once
+        # (a few reductions), robot by robot only when one of them fails.
+        all_good = bool(
+            _ALL(m.ok)
+            and _MIN(rear[:, 4]) > split
+            and _MAX(front[:, 4]) < split
+            and _MIN(dist) >= near
+            and _MAX(dist) <= far
+        )
+        if all_good:
+            good = self._everyone[: dist.shape[0]]
+        else:
+            ok = m.ok.reshape(-1, 2)
+            good = ok[:, 0] & ok[:, 1] & (rear[:, 4] > split) & (front[:, 4] < split)
+            good &= (dist >= near) & (dist <= far)
+        heading = np.arctan2(delta[:, 1], delta[:, 0])
+        return _Windows(all_good, good, rear[:, 2:4], heading, m.uv, det)
 
     # ------------------------------------------------------------------ the whole-frame search
 
@@ -229,57 +257,53 @@ class Tracker:
         p = self.params
         centres = find_blobs(image, p.threshold, self.search_step, self.n >= _LABEL_FROM)
         m = measure(image, centres, self.search_half, self.low)
-        xy, diam = self._world(m.uv, m.area)
-        keep = m.ok & (diam > 0.5 * p.front_diameter) & (diam < 1.5 * p.rear_diameter)
-        if found.any():  # marks of the robots already confirmed are theirs
+        det = self._detections(m)
+        small, large = self._sizes
+        keep = m.ok & (det[:, 4] > small) & (det[:, 4] < large)
+        if _ANY(found):  # marks of the robots already confirmed are theirs
             keep &= cdist(m.uv, marks[found].reshape(-1, 2)).min(axis=1) > 2.0
-        uv, xy, diam = m.uv[keep], xy[keep], diam[keep]
-        det = np.empty((uv.shape[0], 5))
-        det[:, :2], det[:, 2:4], det[:, 4] = uv, xy, diam
+        det = det[keep]
         detections.append(det)
-        is_rear = diam > self.split
-        rear, front = np.flatnonzero(is_rear), np.flatnonzero(~is_rear)
-        if rear.size == 0 or front.size == 0:
+        is_rear = det[:, 4] > self.split
+        rear, front = det[is_rear], det[~is_rear]
+        if rear.shape[0] == 0 or front.shape[0] == 0:
             return
-        cost = np.abs(cdist(xy[rear], xy[front]) - p.offset)
-        cost[~(cost <= p.pair_tolerance * p.offset)] = _BIG
-        ri, fi = linear_sum_assignment(cost)
-        paired = cost[ri, fi] < _BIG
-        ri, fi = rear[ri[paired]], front[fi[paired]]
+        ri, fi = _match(np.abs(cdist(rear[:, 2:4], front[:, 2:4]) - p.offset), self.tolerance)
         if ri.size == 0:
             return
-        d = xy[fi] - xy[ri]
+        rear, front = rear[ri], front[fi]
+        d = front[:, 2:4] - rear[:, 2:4]
         cand = np.empty((ri.size, 3))
-        cand[:, :2], cand[:, 2] = xy[ri], np.arctan2(d[:, 1], d[:, 0])
-        todo = np.flatnonzero(~found)
+        cand[:, :2], cand[:, 2] = rear[:, 2:4], np.arctan2(d[:, 1], d[:, 0])
+        todo = (~found).nonzero()[0]
         fresh = todo[np.isnan(state.poses[todo, 0])]
         if fresh.size:  # no idea where these robots are: number them left to right
-            order = np.argsort(cand[:, 0], kind="stable")[: fresh.size]
-            rows = fresh[: order.size]
-            poses[rows] = cand[order]
-            marks[rows, 0], marks[rows, 1] = uv[ri[order]], uv[fi[order]]
-            found[rows] = True
-            return
-        since = t - state.last_seen[todo]
-        gate = np.where(np.isfinite(since), p.gate + MAX_SPEED * since, p.acquire_gate)
-        cost = cdist(state.poses[todo, :2], cand[:, :2])
-        cost[~(cost <= gate[:, None])] = _BIG  # too far, or never seen (NaN)
-        ti, ci = linear_sum_assignment(cost)
-        hit = cost[ti, ci] < _BIG
-        rows, ci = todo[ti[hit]], ci[hit]
+            ci = np.argsort(cand[:, 0], kind="stable")[: fresh.size]
+            rows = fresh[: ci.size]
+        else:
+            since = t - state.last_seen[todo]
+            gate = np.where(np.isfinite(since), p.gate + MAX_SPEED * since, p.acquire_gate)
+            # too far, or never seen (a NaN pose) is no match
+            ti, ci = _match(cdist(state.poses[todo, :2], cand[:, :2]), gate[:, None])
+            rows = todo[ti]
         poses[rows] = cand[ci]
-        marks[rows, 0], marks[rows, 1] = uv[ri[ci]], uv[fi[ci]]
+        marks[rows, 0], marks[rows, 1] = rear[ci, :2], front[ci, :2]
         found[rows] = True
 
-    def _world(self, uv: FloatArray, area: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Floor points ``(k, 2)`` and diameters ``(k,)`` (m) of marks at pixels ``uv``
-        (inside the image, as :func:`measure` gives them)."""
+    def _detections(self, m: Measured) -> FloatArray:
+        """``(k, 5)`` rows ``[u, v, x, y, diameter]`` of the marks ``m`` measured (pixels, m):
+        floor points and diameters of marks at pixels inside the image (as :func:`measure`
+        gives them)."""
+        uv = m.uv
+        det = np.empty((uv.shape[0], 5))
         if uv.shape[0] == 0:
-            return np.zeros((0, 2)), np.zeros(0)
-        xy = self.calibration.to_world(uv)
+            return det
+        det[:, :2] = uv
+        det[:, 2:4] = self.calibration.to_world(uv)
         cell = (uv * (1 / _CELL)).astype(np.intp)
         np.minimum(cell, self._last_cell, out=cell)  # frames larger than the calibration's
-        return xy, np.sqrt(area * (4 / np.pi)) * self._size_map[cell[:, 1], cell[:, 0]]
+        np.sqrt(m.area * self._area_map[cell[:, 1], cell[:, 0]], out=det[:, 4])
+        return det
 
     def _pixel_size_map(self) -> FloatArray:
         """Floor size of a pixel (m) on a grid of ``_CELL``-pixel cells over the image."""
@@ -287,6 +311,26 @@ class Tracker:
         u, v = np.meshgrid(np.arange(0, w + _CELL, _CELL), np.arange(0, h + _CELL, _CELL))
         pts = np.column_stack([u.ravel() + _CELL / 2, v.ravel() + _CELL / 2]).astype(float)
         return self.calibration.pixel_size(pts).reshape(u.shape)
+
+
+def _match(cost: FloatArray, limit: FloatArray | float) -> tuple[IntArray, IntArray]:
+    """Rows and columns ``(i, j)`` of the admissible entries (``cost <= limit``; NaN is not)
+    paired one-to-one: as many pairs as possible, then the smallest total cost
+    (``linear_sum_assignment``). When no row or column has two admissible entries, the
+    pairs are those entries and the assignment is not solved."""
+    ok = cost <= limit
+    i, j = ok.nonzero()
+    rows, cols = i.tolist(), j.tolist()  # (a set of a few ints costs less than reductions)
+    if len(set(rows)) == len(rows) == len(set(cols)):
+        return i, j
+    ri, ci = linear_sum_assignment(np.where(ok, cost, _BIG))
+    hit = ok[ri, ci]
+    return ri[hit], ci[hit]
+
+
+def _unwrap(theta: FloatArray, previous: FloatArray) -> FloatArray:
+    """``theta`` shifted by whole turns to be within pi of ``previous`` (finite)."""
+    return np.asarray(previous + np.mod(theta - previous + np.pi, 2 * np.pi) - np.pi)
 
 
 def _continuous(theta: FloatArray, previous: FloatArray) -> FloatArray:
