@@ -33,6 +33,9 @@ class SafetyLimits:
     ----------
     watchdog_timeout : longest time a robot may go unseen (s)
     stall_timeout : longest time the loop may go without a frame (s)
+    first_frame_timeout : the same until the first frame has been processed and the second
+        one has arrived (s): a camera's first frame, and the first pass through the loop's
+        code, take longer than any later one
     arena : (2, 2) ``[[xmin, ymin], [xmax, ymax]]`` (m) that rear marks and controlled points
         must stay in, or None
     min_distance : two robots' axle midpoints closer than this stop the run (m; 0: off)
@@ -40,6 +43,7 @@ class SafetyLimits:
 
     watchdog_timeout: float = 0.25
     stall_timeout: float = 0.25
+    first_frame_timeout: float = 3.0
     arena: FloatArray | None = None
     min_distance: float = 0.0
 
@@ -118,14 +122,23 @@ class StallWatchdog:
     """A thread that calls ``on_stall(reason)`` once if :meth:`kick` is not called for
     ``timeout`` seconds (real time; it sleeps, never spins).
 
+    Until the second kick (the first frame read, processed, and the next one read) the limit
+    is ``first_timeout``: a camera takes longer to deliver its first frame, and the loop's
+    first pass (first calls, caches) longer than any later one.
+
     Parameters
     ----------
     timeout : seconds without a kick that count as a stall
     on_stall : called from the watchdog's thread with the reason
+    first_timeout : the limit before the second kick (default: ``timeout``)
     """
 
-    def __init__(self, timeout: float, on_stall: Callable[[str], None]) -> None:
+    def __init__(
+        self, timeout: float, on_stall: Callable[[str], None], first_timeout: float | None = None
+    ) -> None:
         self.timeout = timeout
+        self.first_timeout = max(timeout, timeout if first_timeout is None else first_timeout)
+        self._kicks = 0
         self._on_stall = on_stall
         self._last = time.monotonic()
         self._done = threading.Event()
@@ -140,6 +153,7 @@ class StallWatchdog:
     def kick(self) -> None:
         """The loop made progress."""
         self._last = time.monotonic()
+        self._kicks += 1
 
     def close(self) -> None:
         """Stop watching."""
@@ -150,10 +164,17 @@ class StallWatchdog:
     def _run(self) -> None:
         while not self._done.wait(self.timeout / 4):
             quiet = time.monotonic() - self._last
-            if quiet > self.timeout:
-                self.fired = (
-                    f"stall: the loop got no frame for {quiet:.3f} s "
-                    f"(live.safety.stall_timeout {self.timeout:g} s)"
-                )
+            starting = self._kicks < 2
+            if quiet > (self.first_timeout if starting else self.timeout):
+                if starting:
+                    self.fired = (
+                        f"stall: the loop got no frame for {quiet:.3f} s while starting "
+                        f"(live.safety.first_frame_timeout {self.first_timeout:g} s)"
+                    )
+                else:
+                    self.fired = (
+                        f"stall: the loop got no frame for {quiet:.3f} s "
+                        f"(live.safety.stall_timeout {self.timeout:g} s)"
+                    )
                 self._on_stall(self.fired)
                 return

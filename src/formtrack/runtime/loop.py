@@ -193,7 +193,8 @@ def run_live(
         except RobotLinkError as exc:
             log.event("stop_failed", error=str(exc))
 
-    watchdog = StallWatchdog(settings.limits.stall_timeout, halt)
+    limits = settings.limits
+    watchdog = StallWatchdog(limits.stall_timeout, halt, limits.first_frame_timeout)
     rec = Record()
     error: FormtrackError | None = None
     try:

@@ -91,6 +91,7 @@ def loop_settings(scenario: Scenario, duration: float | None = None) -> LoopSett
         limits=SafetyLimits(
             watchdog_timeout=s.watchdog_timeout,
             stall_timeout=s.stall_timeout,
+            first_frame_timeout=s.first_frame_timeout,
             arena=None if s.arena is None else np.asarray(s.arena, dtype=np.float64),
             min_distance=s.min_distance,
         ),

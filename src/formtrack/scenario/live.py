@@ -47,6 +47,7 @@ class LiveSafetySpec(_Spec):
 
     watchdog_timeout: Positive = 0.25
     stall_timeout: Positive = 0.25
+    first_frame_timeout: Positive = 3.0
     arena: list[Vec2] | None = None
     max_wheel_speed: Annotated[float, Field(strict=True, gt=0, le=0.5)] = 0.5
     min_distance: NonNegative = 0.35
