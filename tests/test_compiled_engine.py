@@ -102,8 +102,10 @@ def test_cache_blocks_tiles_and_the_chain_pipeline_match(
     monkeypatch.setattr(C, "TILE", 3)
     monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
     law = make_law(name, vel, "measured")
+    # 0.6 s is 20 tiles of 3 samples: every stage of the pipeline many times over (2 threads
+    # hand over at every stage, which is slow when another job holds the second core)
     for model in (PointModel(), CREATE):
-        ref, got, res = run_both(law, model, 0.003, distance_every=1, threads=threads)
+        ref, got, res = run_both(law, model, 0.003, 0.6, distance_every=1, threads=threads)
         assert res.metadata["chunks_per_member"] == threads
         assert_same(ref, got, 1e-11)
 
