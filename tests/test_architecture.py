@@ -33,7 +33,7 @@ LAYERS = {
     "analysis": 4.0,
     "plotting": 5.0,
     "plotting_unicycle": 5.1,
-    "plotting_analysis": 5.0,
+    "plotting_analysis": 5.1,
     "animation": 5.2,
     "experiments": 5.4,
     "runs": 5.3,

@@ -53,12 +53,22 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def _vec(v: list[Any] | None, digits: int = 4) -> str:
+#: Per-robot values printed in full up to this many; beyond, the first and last few.
+SUMMARY_MAX_VALUES = 10
+
+
+def _vec(v: list[Any] | None, digits: int = 4, prefix: str = "R", skip_none: bool = False) -> str:
     if v is None:
         return "-"
-    return "  ".join(
-        f"R{i + 1} " + ("-" if x is None else f"{x:.{digits}g}") for i, x in enumerate(v)
-    )
+    rows = [i for i, x in enumerate(v) if not (skip_none and x is None)]
+    cut = len(rows) > SUMMARY_MAX_VALUES
+    if cut:
+        rows = rows[:4] + rows[-3:]
+    items = [f"{prefix}{i + 1} " + ("-" if v[i] is None else f"{v[i]:.{digits}g}") for i in rows]
+    if cut:
+        items[4:4] = ["..."]
+        items.append(f"({len(v)} values; --json for all)")
+    return "  ".join(items)
 
 
 def summary(result: dict[str, Any], written: list[Path] | None = None) -> str:
@@ -82,8 +92,7 @@ def summary(result: dict[str, Any], written: list[Path] | None = None) -> str:
         ("hurwitz", "yes" if result["hurwitz"] else "NO"),
         ("slowest decay", f"t^{result['decay']['power']} exp(-{result['decay']['rate']:.4g} t)"),
         ("steady ||e_i|| (circle)", _vec(result["steady_state_amplitude"])),
-        ("steady ||delta_j||", "-" if deltas is None else "  ".join(
-            f"d{j + 1} {x:.4g}" for j, x in enumerate(deltas) if x is not None)),
+        ("steady ||delta_j||", _vec(deltas, prefix="d", skip_none=True)),
         ("delta bound (27)", "-" if result["delta_bound"] is None else
             f"{result['delta_bound']:.4g} m/s (actual {result['delta_amplitude'] or 0:.4g})"),
         ("ultimate bound ||e_i||", _vec(result["ultimate_bound"]["errors"])),
@@ -93,6 +102,10 @@ def summary(result: dict[str, Any], written: list[Path] | None = None) -> str:
         ("at simulation.dt", f"dt = {sampled['dt']:g} s: spectral radius "
             f"{sampled['spectral_radius']:.6g}, {'stable' if sampled['stable'] else 'UNSTABLE'}"),
     ]  # fmt: skip
+    rows.append(("numerical checks", result["numerical_checks"]))
+    if result["overflow"] is not None:
+        keys = ", ".join(result["overflow"]["keys"])
+        rows.append(("overflow", f"{keys}: some entries beyond the float range (null in --json)"))
     for note in result["model_notes"]:
         rows.append(("note", note))
     if written:

@@ -12,28 +12,60 @@ from pathlib import Path
 
 import matplotlib as mpl
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from formtrack._types import FloatArray, IntArray
 from formtrack.analysis.discrete import max_stable_dt, stability_map
-from formtrack.analysis.frequency import frequency_response
+from formtrack.analysis.links import chain_response
 from formtrack.analysis.report import frequency_grid
 from formtrack.analysis.string_stability import chain_gains
 from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.paths import Circle
+from formtrack.paths.base import ComplexArray
+from formtrack.plotting import MAX_SHOWN, _robot_colors, shown_robots
 from formtrack.scenario import Scenario
 
 _SIZE = (10.0, 4.6)
+#: A magnitude panel shows at most 12 decades below its smallest peak.
+_LOG_DECADES_FLOOR = 1e-12
 _DPI = 130
 
 
-def _colors(n: int) -> list[tuple[float, float, float, float]]:
-    cmap = mpl.colormaps["tab10" if n <= 10 else "viridis"]
-    return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+#: Robots drawn along the right panel of :func:`figure_string_stability` for a large chain.
+MAX_CURVE_POINTS = 2000
+
+
+def _drawn(n: int) -> list[tuple[int, tuple[float, float, float, float]]]:
+    """(row, colour) of each robot drawn one by one: all of a small fleet (its colours of
+    :mod:`formtrack.plotting`), else :func:`~formtrack.plotting.shown_robots` in tab10."""
+    if n <= MAX_SHOWN:
+        return list(enumerate(_robot_colors(n)))
+    cmap = mpl.colormaps["tab10"]
+    return [(i, cmap(j)) for j, i in enumerate(shown_robots(n))]
+
+
+#: Magnitudes drawn on a log axis: matplotlib's decade ticks of a span much wider than this
+#: leave the float range (an OverflowError while drawing).
+_DRAWABLE = (1e-200, 1e200)
+
+
+def _finite(a: FloatArray) -> FloatArray:
+    """NaN where ``|a|`` is outside :data:`_DRAWABLE` (zero, tiny, huge, beyond the float
+    range): such values are not drawn."""
+    with np.errstate(invalid="ignore"):
+        size = np.abs(a)
+        out: FloatArray = np.where((size > _DRAWABLE[0]) & (size < _DRAWABLE[1]), a, np.nan)
+    return out
 
 
 def figure_bode(formation: Formation, law: Law, omega_path: float | None = None) -> Figure:
     """Magnitude and phase of the gains from the path (one axis) to every e_i and delta_j.
+
+    A chain of more than :data:`~formtrack.plotting.MAX_SHOWN` robots shows the robots of
+    :func:`~formtrack.plotting.shown_robots` and delta_(n+1); the responses come from
+    :func:`formtrack.analysis.links.chain_response`, ``O(W)`` per robot drawn.
 
     Parameters
     ----------
@@ -41,22 +73,36 @@ def figure_bode(formation: Formation, law: Law, omega_path: float | None = None)
     omega_path : a path frequency (rad/s) to mark, e.g. a circle's omega
     """
     w = frequency_grid(law)
-    fr = frequency_response(formation, law, w)
+    chain = chain_response(formation, law, w, "path")
+    n = formation.n
+    drawn_rows = _drawn(n)
+    rows = [i for i, _ in drawn_rows]
+    errors, deltas = chain.errors(rows), chain.deltas(rows)
+    phase_e, phase_d = chain.phases(rows), chain.phases(rows, deltas=True)
+    Line = tuple[str, ComplexArray, FloatArray, str, tuple[float, float, float, float]]
+    lines: list[Line] = []
+    for j, (i, color) in enumerate(drawn_rows):
+        lines.append((f"e{i + 1}", errors[j], phase_e[j], "-", color))
+    for j, (i, color) in enumerate(drawn_rows):
+        if chain.estimated[i]:
+            lines.append((f"δ{i + 1}", deltas[j], phase_d[j], "--", color))
+    if chain.path_delta is not None:
+        g = chain.path_delta
+        lines.append((f"δ{n + 1}", g, np.unwrap(np.angle(g)), "--", (0.0, 0.0, 0.0, 1.0)))
+    lines = [line for line in lines if np.isfinite(_finite(np.abs(line[1]))).any()]
+    # a long chain's deep robots span hundreds of decades: show down to 1e-12 of the
+    # smallest peak, and phases only where the magnitude is shown
+    peaks = [float(np.nanmax(_finite(np.abs(line[1])))) for line in lines]
+    floor = _LOG_DECADES_FLOOR * min(peaks, default=1.0) if n > MAX_SHOWN else 0.0
     fig = Figure(figsize=_SIZE, layout="constrained")
     mag, ph = fig.subplots(1, 2)
-    n = formation.n
-    colors = _colors(n)
-    drawn = False
-    for j, label in enumerate(fr.labels):
-        g = fr.gains[j]
-        if not np.any(np.abs(g) > 0):
-            continue
-        drawn = True
-        robot = int(label.removeprefix("e").removeprefix("delta")) - 1
-        style = "-" if label.startswith("e") else "--"
-        color = colors[min(robot, n - 1)] if label.startswith("e") or robot < n else "black"
-        mag.loglog(w, np.abs(g), style, color=color, label=label.replace("delta", "δ"))
-        ph.semilogx(w, np.degrees(np.unwrap(np.angle(g))), style, color=color)
+    drawn = bool(lines)
+    for label, g, phase, style, color in lines:
+        shown = np.abs(g) >= floor
+        mag.loglog(w, np.where(shown, _finite(np.abs(g)), np.nan), style, color=color, label=label)
+        ph.semilogx(w, np.where(shown, np.degrees(phase), np.nan), style, color=color)
+    if n > MAX_SHOWN and drawn:
+        _log_limits(mag, floor, max(peaks))
     if not drawn:
         mag.text(
             0.5,
@@ -78,9 +124,26 @@ def figure_bode(formation: Formation, law: Law, omega_path: float | None = None)
     for ax in (mag, ph):
         ax.grid(True, which="both", alpha=0.3)
     if drawn:
-        mag.legend(fontsize="small", ncols=2)
+        if n > MAX_SHOWN:
+            mag.plot([], [], " ", label=f"({len(rows)} of {n} robots)")
+        mag.legend(fontsize="small", ncols=2, loc="best" if n <= MAX_SHOWN else "lower left")
     fig.suptitle(f"Path-to-error frequency response, {law.label}, n = {n}")
     return fig
+
+
+def _log_limits(ax: Axes, low: float, high: float) -> None:
+    """Log-axis limits a decade around ``[low, high]``, within :data:`_DRAWABLE` (matplotlib's
+    own margins of a span of hundreds of decades leave the float range)."""
+    ax.set_ylim(max(low / 10.0, _DRAWABLE[0]), min(high * 10.0, _DRAWABLE[1]))
+
+
+def _curve_rows(n: int) -> IntArray:
+    """Robots along the per-robot curve: all, or about :data:`MAX_CURVE_POINTS` evenly spread
+    with the drawn robots among them."""
+    if n <= MAX_CURVE_POINTS:
+        return np.arange(n)
+    spread = np.linspace(0, n - 1, MAX_CURVE_POINTS).round().astype(np.int64)
+    return np.union1d(spread, shown_robots(n))
 
 
 def figure_string_stability(
@@ -89,7 +152,8 @@ def figure_string_stability(
     """Gamma1 versus gamma2, exact versus approximate: error ratios down the chain.
 
     Left: ``|e_i / e_(i+1)|`` between followers over frequency (excitation at the leader's
-    end); right: steady-state ``||e_i||`` per robot on ``circle`` (if given).
+    end); right: steady-state ``||e_i||`` per robot on ``circle`` (if given), markers at the
+    robots drawn one by one for a large chain.
     """
     laws = [
         Law("gamma1", "exact", k, km),
@@ -107,7 +171,7 @@ def figure_string_stability(
         gains = chain_gains(formation, law, w)
         ls = "-" if law.approximate else "--"
         if inner.size:
-            r = gains.ratios[inner[0]]
+            r = gains.chain.ratios(inner[:1])[0]
             left.semilogx(
                 w,
                 np.nan_to_num(r),
@@ -124,19 +188,30 @@ def figure_string_stability(
     if circle is not None:
         from formtrack.analysis.frequency import circle_amplitudes
 
-        idx = np.arange(1, formation.n + 1)
+        n = formation.n
+        small = n <= MAX_SHOWN
+        rows = _curve_rows(n)
+        marks = np.asarray(shown_robots(n), dtype=np.int64)
+        drawn_values: list[FloatArray] = []
         for law in [*laws[1::2], Law("none", "exact", k, km)]:
-            a = circle_amplitudes(formation, law, circle).errors
+            a = _finite(circle_amplitudes(formation, law, circle).errors)
             a = np.where(a > 0, a, np.nan)  # a zero error (the leader of 'none') has no log
             color = styles.get(law.name, "tab:grey")
-            right.plot(idx, a, "o-", color=color, label=law.label)
+            right.plot(rows + 1, a[rows], "o-" if small else "-", color=color, label=law.label)
+            if not small:
+                right.plot(marks + 1, a[marks], "o", color=color)
+            drawn_values.append(a[rows])
         right.set_xlabel("robot i (leader last)")
         right.set_ylabel("steady-state ||e_i|| (m)")
         right.set_yscale("log")
-        right.set_xticks(idx)
+        values = np.concatenate(drawn_values)
+        if not small and np.isfinite(values).any():
+            _log_limits(right, float(np.nanmin(values)), float(np.nanmax(values)))
+        if small:
+            right.set_xticks(np.arange(1, n + 1))
         right.set_title(f"circle R = {circle.radius:g} m, ω = {circle.omega:g} rad/s")
         right.grid(True, which="both", alpha=0.3)
-        right.legend(fontsize="small")
+        right.legend(fontsize="small", loc="best" if small else "upper right")
     else:
         right.set_axis_off()
     fig.suptitle(f"String stability, n = {formation.n}, k = {k:g}, km = {km:g}, tau = {tau:g}")

@@ -1,7 +1,11 @@
 """What the theory predicts: matrices, spectra, steady states, bounds, string and sampled-data
 stability of the formation-tracking loops (one axis; the planar loop is ``M ⊗ I_2``).
 
-* :mod:`~formtrack.analysis.errors`: the error dynamics of eqs. (9), (10), (23)-(26);
+* :mod:`~formtrack.analysis.errors`: the error dynamics of eqs. (9), (10), (23)-(26), sparse,
+  and their resolvent ``(s I - E)^-1`` by forward substitution;
+* :mod:`~formtrack.analysis.tree`: depths and ancestors in the formation tree;
+* :mod:`~formtrack.analysis.links`: the one filter of every link below the leader's children,
+  and the responses of chains of any length;
 * :mod:`~formtrack.analysis.spectrum`: the spectrum in closed form, Jordan blocks, Hurwitz;
 * :mod:`~formtrack.analysis.frequency`: frequency responses, steady states on periodic paths;
 * :mod:`~formtrack.analysis.bounds`: the bound (27) and ultimate bounds of every error;
@@ -24,6 +28,7 @@ from formtrack.analysis.discrete import (
     max_stable_dt_bisection,
     sampled_circle_amplitudes,
     sampled_response,
+    sampled_transfer,
     spectral_radius,
     spectral_radius_numerical,
     stability_map,
@@ -38,10 +43,13 @@ from formtrack.analysis.frequency import (
     leader_delta_amplitude,
     steady_state,
 )
+from formtrack.analysis.links import ChainResponse, chain_response, link_transfer
 from formtrack.analysis.report import analyze, prediction_table, simulated_quantities
 from formtrack.analysis.spectrum import (
     Mode,
     characteristic_polynomial,
+    characteristic_polynomial_factors,
+    characteristic_polynomial_finite,
     closed_form_eigenvalues,
     closed_form_spectrum,
     decay_envelope,
@@ -55,6 +63,7 @@ from formtrack.analysis.string_stability import ChainGains, chain_gains, gamma2_
 __all__ = [
     "Amplitudes",
     "ChainGains",
+    "ChainResponse",
     "DiscreteLoop",
     "ErrorDynamics",
     "FrequencyResponse",
@@ -62,7 +71,10 @@ __all__ = [
     "SteadyState",
     "analyze",
     "chain_gains",
+    "chain_response",
     "characteristic_polynomial",
+    "characteristic_polynomial_factors",
+    "characteristic_polynomial_finite",
     "circle_amplitudes",
     "closed_form_eigenvalues",
     "closed_form_spectrum",
@@ -78,6 +90,7 @@ __all__ = [
     "is_hurwitz",
     "jordan_blocks",
     "leader_delta_amplitude",
+    "link_transfer",
     "max_stable_dt",
     "max_stable_dt_bisection",
     "numerical_eigenvalues",
@@ -85,6 +98,7 @@ __all__ = [
     "prediction_table",
     "sampled_circle_amplitudes",
     "sampled_response",
+    "sampled_transfer",
     "simulated_quantities",
     "spectral_radius",
     "spectral_radius_numerical",

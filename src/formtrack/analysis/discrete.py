@@ -203,22 +203,44 @@ def stability_map(
 def discrete_transfer(dloop: DiscreteLoop, omegas: npt.ArrayLike) -> ComplexArray:
     """Gains from one axis of m to the sampled error coordinates at ``z = e^{i w dt}``.
 
-    For ``m(t_k) = Re(M e^{i w t_k})`` the steady state is ``xi_k = Re(H M e^{i w t_k})``.
+    For ``m(t_k) = Re(M e^{i w t_k})`` the steady state is ``xi_k = Re(H M e^{i w t_k})``; see
+    :func:`sampled_transfer`.
+
+    Returns
+    -------
+    H : (q, W) complex
+    """
+    return sampled_transfer(dloop.outputs, dloop.dt, omegas)
+
+
+def sampled_transfer(outputs: ErrorDynamics, dt: float, omegas: npt.ArrayLike) -> ComplexArray:
+    """The sampled loop's gains in error coordinates, without the loop matrices.
+
+    With ``xi_k = T x_k + Tw w_k + h`` (the error dynamics ``E, F, Tw`` of tau + dt), the
+    recursion ``x_(k+1) = (I + dt A) x_k + dt B w_k + dt f`` and the identities ``T A = E T``,
+    ``T B = F + E Tw - [0, Tw_m, Tw_dm]`` and ``T f = E h`` give
+    ``xi_(k+1) = (I + dt E) xi_k + Tw (w_(k+1) - w_k) + dt F w_k - dt [0, Tw_m, Tw_dm] w_k``.
+    For ``w_k = jet e^{i w t_k}``, ``jet = [1, i w, -w^2]``, that is
+
+        H(z) = (z I - I - dt E)^-1 ((z - 1 - i w dt) Tw jet + dt F jet),
+
+    a forward substitution at the shift ``(z - 1) / dt`` (:meth:`ErrorDynamics.resolvent`).
+
+    Parameters
+    ----------
+    outputs : :func:`~formtrack.analysis.errors.error_dynamics` of :func:`sampled_law`
+    dt : sampling period (s)
+    omegas : (W,) rad/s
 
     Returns
     -------
     H : (q, W) complex
     """
     w = np.atleast_1d(np.asarray(omegas, dtype=np.float64))
-    out_map = dloop.outputs
-    eye = np.eye(dloop.n_states)
-    H = np.empty((out_map.size, w.size), dtype=complex)
-    for j, wj in enumerate(w):
-        z = np.exp(1j * wj * dloop.dt)
-        jet = np.array([1.0, 1j * wj, -wj * wj])
-        x = np.linalg.solve(z * eye - dloop.Phi, dloop.Gamma @ jet)
-        H[:, j] = out_map.T @ x + out_map.Tw @ jet
-    return H
+    z = np.exp(1j * w * dt)
+    jets = np.stack([np.ones_like(w), 1j * w, -w * w]).astype(complex)  # (3, W)
+    rhs = ((z - 1.0 - 1j * w * dt) / dt)[None, :] * (outputs.Tw @ jets) + outputs.F @ jets
+    return outputs.resolvent((z - 1.0) / dt, rhs)
 
 
 def sampled_circle_amplitudes(
@@ -229,10 +251,12 @@ def sampled_circle_amplitudes(
     Constant over the samples, ``R |H_j(e^{i w dt})|``, like the continuous case; with exact
     velocities they are O(dt), not zero (the held feed-forward leaves the circle's chord).
     """
-    dloop = discrete_loop(formation, law, dt)
-    H = discrete_transfer(dloop, [float(circle.omega)])[:, 0]
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    outputs = error_dynamics(formation, sampled_law(law, dt))
+    H = sampled_transfer(outputs, float(dt), [float(circle.omega)])[:, 0]
     sizes = float(circle.radius) * np.abs(H)
-    errors, deltas = dloop.outputs.to_record(np.stack([sizes, sizes], axis=-1))
+    errors, deltas = outputs.to_record(np.stack([sizes, sizes], axis=-1))
     return Amplitudes(errors[:, 0], None if deltas is None else deltas[:, 0])
 
 

@@ -7,7 +7,6 @@ predictions beside simulations as markdown (for ``formtrack reproduce``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -24,7 +23,8 @@ from formtrack.analysis.discrete import (
 from formtrack.analysis.errors import error_dynamics
 from formtrack.analysis.frequency import circle_amplitudes, leader_delta_amplitude, steady_state
 from formtrack.analysis.spectrum import (
-    characteristic_polynomial,
+    characteristic_polynomial_factors,
+    characteristic_polynomial_finite,
     closed_form_eigenvalues,
     closed_form_spectrum,
     decay_envelope,
@@ -43,11 +43,33 @@ from formtrack.scenario import Scenario
 LATE_FRACTION = 0.75
 
 
+#: Above this many states (one axis) the dense ``O(N^3)`` numerical cross-checks are skipped.
+NUMERICAL_CHECK_MAX_STATES = 400
+
+
 def _floats(a: FloatArray | None) -> list[float | None] | None:
-    """A JSON-safe list: NaN (a delta the law does not estimate) becomes None."""
+    """A JSON-safe list: NaN (a delta the law does not estimate) and inf become None."""
     if a is None:
         return None
-    return [None if not math.isfinite(float(v)) else float(v) for v in a]
+    arr = np.asarray(a, dtype=np.float64)
+    bad = ~np.isfinite(arr)
+    if not bad.any():
+        plain: list[float | None] = arr.tolist()
+        return plain
+    objects = arr.astype(object)
+    objects[bad] = None
+    out: list[float | None] = objects.tolist()
+    return out
+
+
+def _overflows(a: FloatArray | None, expected: FloatArray | None = None) -> bool:
+    """True when ``a`` holds inf, or NaN outside the entries that are NaN by design."""
+    if a is None:
+        return False
+    bad = ~np.isfinite(np.asarray(a, dtype=np.float64))
+    if expected is not None:
+        bad &= ~np.isnan(expected)
+    return bool(bad.any())
 
 
 def frequency_grid(law: Law, points: int = 400) -> FloatArray:
@@ -90,14 +112,21 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
     with null where the law estimates nothing):
 
     ``eigenvalues`` [[re, im]] closed form, repeated; ``eigenvalues_numerical``; ``spectrum``
-    (value, multiplicity, Jordan blocks, origin); ``characteristic_polynomial``; ``hurwitz``;
-    ``decay`` (rate 1/s and power p of ``t^p e^{-rate t}``); ``steady_state_amplitude``
-    (``||e_i||`` on a circle, m, else null); ``steady_state_delta_amplitude``;
-    ``steady_state_peak`` (max ``||e_i||`` over a period for any poly-harmonic path);
-    ``delta_bound`` (tau max ``||d2m/dt2||``, eq. (27), null for exact laws);
-    ``delta_amplitude`` (its actual value on a circle); ``ultimate_bound``;
-    ``string_stability``; ``max_stable_dt`` (s, the sampled engine); ``sampled`` (at the
-    scenario's dt).
+    (value, multiplicity, Jordan blocks, origin); ``characteristic_polynomial_factors``
+    ([[root, multiplicity]]); ``characteristic_polynomial`` (the expanded coefficients, null
+    when some would leave the float range); ``hurwitz`` (closed form) and
+    ``hurwitz_numerical``; ``decay`` (rate 1/s and power p of ``t^p e^{-rate t}``);
+    ``steady_state_amplitude`` (``||e_i||`` on a circle, m, else null);
+    ``steady_state_delta_amplitude``; ``steady_state_peak`` (max ``||e_i||`` over a period
+    for any poly-harmonic path); ``delta_bound`` (tau max ``||d2m/dt2||``, eq. (27), null for
+    exact laws); ``delta_amplitude`` (its actual value on a circle); ``ultimate_bound``;
+    ``string_stability``; ``max_stable_dt`` (s, the sampled engine) and
+    ``max_stable_dt_bisection``; ``sampled`` (at the scenario's dt).
+
+    The dense ``O(N^3)`` cross-checks (``eigenvalues_numerical``, ``hurwitz_numerical``,
+    ``max_stable_dt_bisection``) are null above :data:`NUMERICAL_CHECK_MAX_STATES` states, and
+    ``numerical_checks`` says whether they ran. Values beyond the float range (errors that
+    grow as ``|T|^(n-1)`` down a long gamma2 chain) are null, and ``overflow`` names the keys.
     """
     formation: Formation = scenario.build_formation()
     law = scenario.build_law()
@@ -108,6 +137,16 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
     rate, power = decay_envelope(formation, law)
     speed_max, accel_max = path_extremes(path, t_final)
     dyn = error_dynamics(formation, law)
+    states = dyn.size
+    dense = states <= NUMERICAL_CHECK_MAX_STATES
+    by_design = dyn.to_record(np.zeros((states, 2)))[1]  # NaN where nothing is estimated
+    no_delta = None if by_design is None else by_design[:, 0]
+    overflow: list[str] = []
+
+    def checked(key: str, a: FloatArray | None, deltas: bool = False) -> list[float | None] | None:
+        if _overflows(a, no_delta if deltas else None):
+            overflow.append(key)
+        return _floats(a)
 
     amp_e: list[float | None] | None = None
     amp_d: list[float | None] | None = None
@@ -115,22 +154,25 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
     omega: float | None = None
     if isinstance(path, Circle) and path.omega != 0.0:
         amps = circle_amplitudes(formation, law, path)
-        amp_e, amp_d = _floats(amps.errors), _floats(amps.deltas)
+        amp_e = checked("steady_state_amplitude", amps.errors)
+        amp_d = checked("steady_state_delta_amplitude", amps.deltas, deltas=True)
         delta_amp = leader_delta_amplitude(law, path)
         omega = abs(float(path.omega))
     peak: dict[str, Any] | None = None
     harmonics = path.harmonics()
     if harmonics is not None:
         pk = steady_state(formation, law, harmonics).peaks()
-        peak = {"errors": _floats(pk.errors), "deltas": _floats(pk.deltas)}
+        peak = {
+            "errors": checked("steady_state_peak", pk.errors),
+            "deltas": checked("steady_state_peak", pk.deltas, deltas=True),
+        }
     ub = ultimate_bounds(formation, law, speed_max, accel_max)
 
     grid = frequency_grid(law)
     gains = chain_gains(formation, law, grid)
     f = formation.followers
     peaks = gains.peaks()
-    leader_children = f[formation.parents[f] == formation.leader]
-    deeper = np.setdiff1d(f, leader_children)
+    deeper = f[formation.parents[f] != formation.leader]
     follower_peak = (
         float(np.nanmax(peaks[deeper]))
         if deeper.size and np.isfinite(peaks[deeper]).any()
@@ -148,18 +190,32 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
         "steady_state_amplitude": None,
     }
     if isinstance(path, Circle) and sampled["stable"]:
-        sampled["steady_state_amplitude"] = _floats(
-            sampled_circle_amplitudes(formation, law, path, dt).errors
+        sampled["steady_state_amplitude"] = checked(
+            "sampled.steady_state_amplitude",
+            sampled_circle_amplitudes(formation, law, path, dt).errors,
         )
+    ev = closed_form_eigenvalues(formation, law)
+    coefficients = characteristic_polynomial_finite(formation, law)
+    ultimate = {
+        "errors": checked("ultimate_bound", ub.errors),
+        "deltas": checked("ultimate_bound", ub.deltas, deltas=True),
+    }
 
-    return {
+    result: dict[str, Any] = {
         "scenario": scenario.name,
         "law": law.label,
         "n_robots": formation.n,
         "gains": {"k": law.k, "km": law.km, "tau": law.tau},
         "model_notes": model_notes(scenario),
-        "eigenvalues": [[float(v), 0.0] for v in closed_form_eigenvalues(formation, law)],
-        "eigenvalues_numerical": numerical_eigenvalues(formation, law).tolist(),
+        "error_state_count": states,
+        "numerical_checks": (
+            f"computed (dense, {states} states)"
+            if dense
+            else f"skipped above {NUMERICAL_CHECK_MAX_STATES} states (dense O(N^3)); "
+            "the closed forms above are exact"
+        ),
+        "eigenvalues": np.column_stack([ev, np.zeros_like(ev)]).tolist(),
+        "eigenvalues_numerical": numerical_eigenvalues(formation, law).tolist() if dense else None,
         "spectrum": [
             {
                 "value": m.value,
@@ -169,8 +225,12 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
             }
             for m in modes
         ],
-        "characteristic_polynomial": characteristic_polynomial(formation, law).tolist(),
-        "hurwitz": is_hurwitz(formation, law),
+        "characteristic_polynomial_factors": [
+            [v, m] for v, m in characteristic_polynomial_factors(formation, law)
+        ],
+        "characteristic_polynomial": None if coefficients is None else coefficients.tolist(),
+        "hurwitz": is_hurwitz(formation, law, "closed-form"),
+        "hurwitz_numerical": is_hurwitz(formation, law) if dense else None,
         "decay": {"rate": rate, "power": power},
         "error_states": list(dyn.labels),
         "path": {"type": scenario.path.type, "speed_max": speed_max, "accel_max": accel_max},
@@ -179,7 +239,7 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
         "steady_state_peak": peak,
         "delta_bound": delta_bound(law, accel_max),
         "delta_amplitude": delta_amp,
-        "ultimate_bound": {"errors": _floats(ub.errors), "deltas": _floats(ub.deltas)},
+        "ultimate_bound": ultimate,
         "string_stability": {
             "excitation": gains.excitation,
             "peak_ratios": _floats(peaks),
@@ -188,8 +248,37 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
             "ratios_at_path_frequency": at_path,
         },
         "max_stable_dt": max_stable_dt(formation, law),
-        "max_stable_dt_bisection": max_stable_dt_bisection(formation, law),
+        "max_stable_dt_bisection": max_stable_dt_bisection(formation, law) if dense else None,
         "sampled": sampled,
+    }
+    _null_non_finite_scalars(result, "", overflow)  # e.g. a path whose acceleration is inf
+    result["overflow"] = _overflow_note(overflow)
+    return result
+
+
+def _null_non_finite_scalars(node: Any, where: str, found: list[str]) -> None:
+    """Replace inf and NaN floats held directly in (nested) dicts by None, noting their keys.
+
+    Per-robot lists come from :func:`_floats`, which already maps them to None.
+    """
+    if not isinstance(node, dict):
+        return
+    for key, value in node.items():
+        name = f"{where}.{key}" if where else str(key)
+        if isinstance(value, float) and not np.isfinite(value):
+            node[key] = None
+            found.append(name)
+        else:
+            _null_non_finite_scalars(value, name, found)
+
+
+def _overflow_note(keys: list[str]) -> dict[str, Any] | None:
+    if not keys:
+        return None
+    return {
+        "keys": list(dict.fromkeys(keys)),
+        "note": "values beyond the float64 range (~1.8e308) are null; on a long chain the "
+        "linear model's errors grow by a factor per link (string_stability.peak_ratios)",
     }
 
 

@@ -29,8 +29,10 @@ by about ``eps^(1/p)``; compare characteristic polynomials instead.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
+import scipy.sparse as sp
 
 from formtrack._types import FloatArray
 from formtrack.analysis.errors import error_dynamics
@@ -99,8 +101,24 @@ def closed_form_eigenvalues(formation: Formation, law: Law) -> FloatArray:
     )
 
 
+def characteristic_polynomial_factors(
+    formation: Formation, law: Law, planar: bool = False
+) -> tuple[tuple[float, int], ...]:
+    """The characteristic polynomial as ``((root, multiplicity), ...)``, slowest root first.
+
+    ``prod (l - root)^multiplicity`` is ``(l + k)^(n-1) (l + km) (l + 1/tau)^q`` per axis, its
+    square with ``planar``; unlike the expanded coefficients it is exact for any n.
+    """
+    twice = 2 if planar else 1
+    return tuple((m.value, twice * m.multiplicity) for m in closed_form_spectrum(formation, law))
+
+
 def characteristic_polynomial(formation: Formation, law: Law, planar: bool = False) -> FloatArray:
     """Coefficients of the characteristic polynomial, highest power first.
+
+    ``O(N^2)`` for N roots, and beyond a few hundred roots the coefficients leave the float
+    range (``binom(N, j) / tau^j``); :func:`characteristic_polynomial_finite` says when they
+    do not, :func:`characteristic_polynomial_factors` is exact for any size.
 
     Parameters
     ----------
@@ -115,6 +133,28 @@ def characteristic_polynomial(formation: Formation, law: Law, planar: bool = Fal
     return out
 
 
+def characteristic_polynomial_finite(
+    formation: Formation, law: Law, planar: bool = False
+) -> FloatArray | None:
+    """:func:`characteristic_polynomial` when every coefficient is a normal float, else None.
+
+    The roots ``-r_i`` are negative, so the coefficients are the elementary symmetric
+    polynomials of the ``r_i``: positive, log-concave in their index (Newton's inequalities),
+    hence between ``min(1, prod r_i)`` and their sum ``prod (1 + r_i)``. Both ends are checked
+    in logarithms before anything is expanded.
+    """
+    factors = characteristic_polynomial_factors(formation, law, planar)
+    r = np.array([-v for v, _ in factors])
+    mult = np.array([m for _, m in factors], dtype=np.float64)
+    info = np.finfo(np.float64)
+    largest = float(np.sum(mult * np.log1p(r)))
+    smallest = min(0.0, float(np.sum(mult * np.log(r))))
+    if largest >= np.log(info.max) - 1.0 or smallest <= np.log(info.tiny) + 1.0:
+        return None
+    out = characteristic_polynomial(formation, law, planar)
+    return out if bool(np.all(np.isfinite(out)) and np.all(out > 0.0)) else None
+
+
 def numerical_eigenvalues(formation: Formation, law: Law) -> FloatArray:
     """``(s, 2)`` eigenvalues ``[re, im]`` of the one-axis loop matrix A, by ``numpy.linalg.eig``.
 
@@ -125,12 +165,17 @@ def numerical_eigenvalues(formation: Formation, law: Law) -> FloatArray:
     return np.column_stack([lam.real, lam.imag])
 
 
-def is_hurwitz(formation: Formation, law: Law) -> bool:
+def is_hurwitz(
+    formation: Formation, law: Law, method: Literal["numerical", "closed-form"] = "numerical"
+) -> bool:
     """True when every eigenvalue of the loop has a negative real part.
 
-    Decided from the numerical eigenvalues of A (whose perturbations are far smaller than the
-    distance of the closed-form eigenvalues from the imaginary axis).
+    ``"numerical"``: from the eigenvalues of A (whose perturbations are far smaller than the
+    distance of the closed-form eigenvalues from the imaginary axis), dense ``O(N^3)``;
+    ``"closed-form"``: from :func:`closed_form_spectrum`, for any size.
     """
+    if method == "closed-form":
+        return all(m.value < 0.0 for m in closed_form_spectrum(formation, law))
     return bool(np.all(numerical_eigenvalues(formation, law)[:, 0] < 0.0))
 
 
@@ -146,14 +191,13 @@ def jordan_blocks(formation: Formation, law: Law) -> dict[float, tuple[int, ...]
     ``(E - l I)^j``. This is decided structurally because the couplings can be tiny (``-tau
     k^2 / (1 - tau k)`` for gamma2's -k chain), below what floating-point ranks resolve.
     """
-    dyn = error_dynamics(formation, law)
-    E = dyn.E[np.ix_(dyn.order, dyn.order)]
+    E = error_dynamics(formation, law).lower  # sparse, lower triangular
     modes = closed_form_spectrum(formation, law)
-    if not np.any(E - np.diag(np.diag(E))):
+    if not np.any(sp.tril(E, -1).data != 0.0):  # diagonal
         return {m.value: (1,) * m.multiplicity for m in modes}
-    if E.shape[0] == 1 or np.all(np.diag(E, -1) != 0.0):
+    if E.shape[0] == 1 or np.all(E.diagonal(-1) != 0.0):
         return {m.value: (m.multiplicity,) for m in modes}
-    return {m.value: _numerical_blocks(E, m.value, m.multiplicity) for m in modes}
+    return {m.value: _numerical_blocks(E.toarray(), m.value, m.multiplicity) for m in modes}
 
 
 def _numerical_blocks(E: FloatArray, value: float, multiplicity: int) -> tuple[int, ...]:

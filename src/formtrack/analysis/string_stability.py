@@ -16,24 +16,29 @@ have closed forms (``docs/analysis.md``):
 * gamma2, approximate: ``T(s) = (k + (1 + tau k) s) / ((1 + tau s)(k + s))`` with
   ``|T(i w)|^2 = 1 + tau w^2 (2k - tau w^2) / ((1 + tau^2 w^2)(k^2 + w^2))``, above 1 for
   ``w^2 < 2k/tau``: the errors grow down the chain, R_1's the largest.
+
+Below the leader's children these ratios are exactly the link filter ``|L(i w)|`` of
+:mod:`formtrack.analysis.links`; only the leader and its children are solved, so a chain of
+10^6 robots costs what a chain of 3 does, and the ratios stay exact where the responses
+themselves (``|T|^(n-1)``) leave the float range.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from formtrack._types import FloatArray
-from formtrack.analysis.errors import ErrorDynamics, error_dynamics
+from formtrack.analysis.links import ChainResponse, Kind, chain_response
 from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.paths.base import ComplexArray
 
 Excitation = Literal["auto", "path", "leader"]
-Kind = Literal["path", "leader"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,38 +49,37 @@ class ChainGains:
     ----------
     omegas : (W,) rad/s
     excitation : "path" or "leader"
-    responses : (n, W) complex; e_i per unit excitation (m per m of path, or m per m/s of d)
+    chain : the responses, kept compact (the leader's block and the link filter)
+    responses : (n, W) complex; e_i per unit excitation (m per m of path, or m per m/s of d),
+        formed on first use; inf or NaN where ``|L|^(d-1)`` leaves the float range
     ratios : (n, W) float; ``|e_i / e_parent(i)|`` for followers, NaN for the leader and where
-        the parent's response is exactly zero (exact gamma2; the leader without feed-forward)
+        the parent's response is exactly zero (exact gamma2; the leader without feed-forward),
+        formed on first use
     """
 
     omegas: FloatArray
     excitation: Kind
-    responses: ComplexArray
-    ratios: FloatArray
+    chain: ChainResponse
+
+    @cached_property
+    def responses(self) -> ComplexArray:
+        """``(n, W)`` e_i per unit excitation."""
+        return self.chain.errors()
+
+    @cached_property
+    def ratios(self) -> FloatArray:
+        """``(n, W)`` ``|e_i / e_parent(i)|`` (NaN for the leader)."""
+        return self.chain.ratios()
 
     def peaks(self) -> FloatArray:
-        """``(n,)`` largest ratio over frequency per follower (NaN for the leader)."""
-        r = np.where(np.isnan(self.ratios), -np.inf, self.ratios).max(axis=1)
-        out: FloatArray = np.where(np.isfinite(r), r, np.nan)
-        return out
+        """``(n,)`` largest ratio over frequency per follower (NaN for the leader), in
+        ``O(n + W)`` memory."""
+        return self.chain.peak_ratios()
 
 
 def path_excites_errors(law: Law) -> bool:
     """True when a curved path leaves errors in steady state (approximate velocities or none)."""
     return law.approximate or law.name == "none"
-
-
-def _input_column(
-    dyn: ErrorDynamics, formation: Formation, s: complex, excitation: str
-) -> ComplexArray:
-    if excitation == "path":
-        out: ComplexArray = (dyn.F[:, 0] + s * dyn.F[:, 1] + s * s * dyn.F[:, 2]).astype(complex)
-        return out
-    # A velocity disturbance on the leader adds d to z_n' = u_n; in error coordinates it enters
-    # through the state map: xi' gets T[:, leader] d.
-    col: ComplexArray = dyn.T[:, formation.leader].astype(complex)
-    return col
 
 
 def chain_gains(
@@ -94,22 +98,11 @@ def chain_gains(
     kind: Kind
     if excitation == "auto":
         kind = "path" if path_excites_errors(law) else "leader"
-    else:
+    elif excitation in ("path", "leader"):
         kind = excitation
-    dyn = error_dynamics(formation, law)
-    n = formation.n
-    eye = np.eye(dyn.size)
-    resp = np.empty((n, w.size), dtype=complex)
-    for j, wj in enumerate(w):
-        s = 1j * wj
-        x = np.linalg.solve(s * eye - dyn.E, _input_column(dyn, formation, s, kind))
-        resp[:, j] = x[:n]
-    ratios = np.full((n, w.size), np.nan)
-    f = formation.followers
-    parent = resp[formation.parents[f]]
-    ok = parent != 0.0
-    ratios[f] = np.where(ok, np.abs(resp[f]) / np.where(ok, np.abs(parent), 1.0), np.nan)
-    return ChainGains(w, kind, resp, ratios)
+    else:
+        raise ValueError(f"excitation must be 'auto', 'path' or 'leader', got {excitation!r}")
+    return ChainGains(w, kind, chain_response(formation, law, w, kind))
 
 
 def gamma2_link_gain(k: float, tau: float, omegas: npt.ArrayLike) -> FloatArray:
