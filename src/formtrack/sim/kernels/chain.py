@@ -72,6 +72,7 @@ from formtrack.sim.kernels.scalar import (
     measure_pose,
     quantize,
     sincos,
+    unit_span,
     wide_vectors,
 )
 from formtrack.sim.kernels.window import finish_unit, path_velocity
@@ -117,17 +118,9 @@ def chain_tile(
     g2exact = law == GAMMA2 and not approx
     g2approx = law == GAMMA2 and approx
 
-    b = u // P
-    c = u % P
-    s0 = tile * T
-    s1 = min(W, s0 + T)
+    b, c, s0, s1, lo, hi = unit_span(u, P, tile, T, W, n)
     ns = s1 - s0
-    if ns <= 0:
-        return
-    csize = (n + P - 1) // P
-    hi = n - c * csize
-    lo = max(0, hi - csize)
-    if hi <= 0:
+    if ns <= 0 or hi <= 0:
         return
 
     gk = PAR[b, P_K]

@@ -50,7 +50,13 @@ from formtrack.sim.kernel_slots import (
     S_T,
     S_W,
 )  # fmt: skip
-from formtrack.sim.kernels.scalar import add_reassoc, block_max, block_sum, wide_vectors
+from formtrack.sim.kernels.scalar import (
+    add_reassoc,
+    block_max,
+    block_sum,
+    unit_span,
+    wide_vectors,
+)
 from formtrack.sim.kernels.window import finish_unit, path_velocity
 
 
@@ -176,17 +182,9 @@ def point_tile(
     record = FL[F_REC] == 1
     per_robot = FL[F_PER_ROBOT] == 1
 
-    b = u // P
-    c = u % P
-    s0 = tile * T
-    s1 = min(W, s0 + T)
+    b, c, s0, s1, lo, hi = unit_span(u, P, tile, T, W, n)
     ns = s1 - s0
-    if ns <= 0:
-        return
-    csize = (n + P - 1) // P
-    hi = n - c * csize
-    lo = max(0, hi - csize)
-    if hi <= 0:
+    if ns <= 0 or hi <= 0:
         return
     gk = PAR[b, P_K]
     gkm = PAR[b, P_KM]

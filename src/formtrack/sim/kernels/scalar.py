@@ -46,6 +46,23 @@ C0, C1, C2, C3, C4, C5 = _C
 
 
 @njit(cache=True, inline="always")
+def unit_span(
+    u: int, P: int, tile: int, T: int, W: int, n: int
+) -> tuple[int, int, int, int, int, int]:
+    """``(b, c, s0, s1, lo, hi)`` of work unit ``u`` at ``tile``: member ``b``, chunk ``c``
+    (0 holds the leader), window samples ``s0:s1`` and robot rows ``lo:hi``; empty
+    (``s1 <= s0`` or ``hi <= 0``) when the unit has nothing to do in this tile."""
+    b = u // P
+    c = u % P
+    s0 = tile * T
+    s1 = min(W, s0 + T)
+    csize = (n + P - 1) // P
+    hi = n - c * csize
+    lo = max(0, hi - csize)
+    return b, c, s0, s1, lo, hi
+
+
+@njit(cache=True, inline="always")
 def sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)`` to within 2 ulp for |x| < 1e8 (Cephes), vectorisable."""
     ax = abs(x)
