@@ -260,7 +260,7 @@ def formtrack_chain(n: int, envs: int, steps: int) -> dict[str, Any]:
     from formtrack.laws import Law
     from formtrack.models import UnicycleModel
     from formtrack.paths import Circle
-    from formtrack.sim import compiled
+    from formtrack.sim.compiled import engine as compiled
 
     dt = CHAIN["dt"]
     circle = Circle(np.array(CHAIN["center"]), CHAIN["radius"], CHAIN["omega"], 0.0)

@@ -31,7 +31,7 @@ import peers as peer_bench  # noqa: E402
 from formtrack.laws import Law  # noqa: E402
 from formtrack.models import PointModel, UnicycleModel  # noqa: E402
 from formtrack.paths import Circle  # noqa: E402
-from formtrack.sim import compiled  # noqa: E402
+from formtrack.sim.compiled import engine as compiled  # noqa: E402
 
 PATH = Circle(np.array([3.0, 3.0]), 1.0, 0.2, 0.0)
 DT = 0.008
@@ -240,7 +240,7 @@ import sys, threading, time, numpy as np
 from formtrack.laws import Law
 from formtrack.models import UnicycleModel, PointModel
 from formtrack.paths import Circle
-from formtrack.sim import compiled
+from formtrack.sim.compiled import engine as compiled
 PAGE = 4096
 def rss():
     with open("/proc/self/statm") as fh:

@@ -38,10 +38,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from formtrack.runtime.camera.tracker import Tracker, TrackerParams
 from formtrack.runtime.clock import VirtualClock
-from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.tracker import Tracker, TrackerParams
-from formtrack.runtime.world import World
+from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.emulation.world import World
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "live.md"
 START, END = "<!-- benchmark:start -->", "<!-- benchmark:end -->"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -28,35 +27,14 @@ simulation: {mode: continuous, t_final: 60, output_dt: 0.05}
 
 KEYS = {"eigenvalues", "hurwitz", "steady_state_amplitude", "delta_bound", "max_stable_dt"}
 
-# `formtrack analyze` once cli.py registers it; until then the same main() with the
-# subcommand added by add_analyze_parser (argparse's public add_parser on the subparsers).
-HARNESS = """
-import argparse, sys
-import formtrack.cli as cli
-from formtrack.cli_analyze import add_analyze_parser
-build = cli.build_parser
-def with_analyze():
-    p = build()
-    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    if "analyze" not in sub.choices:
-        add_analyze_parser(sub)
-    return p
-cli.build_parser = with_analyze
-sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
-def _hooked() -> bool:
-    from formtrack.cli import build_parser
-
-    p = build_parser()
-    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    return "analyze" in sub.choices
-
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "formtrack"] if _hooked() else [sys.executable, "-c", HARNESS]
-    return subprocess.run([*cmd, "analyze", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "formtrack", "analyze", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 @pytest.fixture
@@ -117,35 +95,24 @@ def test_bad_scenario_is_one_line_and_exit_2(tmp_path: Path, text: str, fragment
     assert len(lines) == 1 and fragment in lines[0] and lines[0].startswith("formtrack: error:")
 
 
-def _main_in_process(monkeypatch: pytest.MonkeyPatch, *args: str) -> int:
-    import formtrack.cli as cli
-    from formtrack.cli_analyze import add_analyze_parser
+def _main_in_process(*args: str) -> int:
+    from formtrack.cli import main
 
-    if not _hooked():
-        build = cli.build_parser
-
-        def with_analyze() -> argparse.ArgumentParser:
-            p = build()
-            sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-            add_analyze_parser(sub)
-            return p
-
-        monkeypatch.setattr(cli, "build_parser", with_analyze)
-    return cli.main(["analyze", *args])
+    return main(["analyze", *args])
 
 
 def test_missing_scenario_and_plot_onto_a_file(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _main_in_process(monkeypatch, "no-such-preset") == 2
+    assert _main_in_process("no-such-preset") == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "no scenario file or preset" in err
     f = tmp_path / "file"
     f.write_text("x")
-    assert _main_in_process(monkeypatch, "paper-fig5a", "--plot", str(f)) == 2
+    assert _main_in_process("paper-fig5a", "--plot", str(f)) == 2
     captured = capsys.readouterr()
     assert "is not a folder" in captured.err and captured.out == ""
-    assert _main_in_process(monkeypatch, "paper-fig5a", "--json") == 0
+    assert _main_in_process("paper-fig5a", "--json") == 0
     assert json.loads(capsys.readouterr().out)["hurwitz"] is True
 
 

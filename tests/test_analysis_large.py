@@ -46,7 +46,9 @@ K, KM, TAU = 1.7, 0.6, 0.3
 LAWS = [(a, b) for a in ("gamma1", "gamma2", "none") for b in ("exact", "approximate")]
 KEYS = {"eigenvalues", "hurwitz", "steady_state_amplitude", "delta_bound", "max_stable_dt"}
 CIRCLE = Circle(center=np.array([2.1, -0.7]), radius=1.3, omega=0.37, phase=0.4)
-PRESET = Path(__file__).resolve().parents[1] / "src/formtrack/presets/fleet-10k-gamma2.yaml"
+PRESET = (
+    Path(__file__).resolve().parents[1] / "src/formtrack/scenario/presets/fleet-10k-gamma2.yaml"
+)
 
 
 def _law(name, vel, k=K, km=KM, tau=TAU):
@@ -413,8 +415,8 @@ def test_cli_on_a_300_robot_chain(tmp_path: Path) -> None:
 
 def test_figures_of_a_large_chain_draw_a_handful_of_robots(tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
-    from formtrack.plotting import SHOWN_OF_MANY
-    from formtrack.plotting_analysis import figure_bode, write_analysis_plots
+    from formtrack.plotting.analysis import figure_bode, write_analysis_plots
+    from formtrack.plotting.figures import SHOWN_OF_MANY
 
     s = load_scenario(_fleet(2000))
     fig = figure_bode(s.build_formation(), s.build_law(), 0.2)

@@ -10,9 +10,9 @@ import pytest
 import yaml
 from PIL import Image
 
-from formtrack.animation import _frames
 from formtrack.cli import main
-from formtrack.presets import preset_path
+from formtrack.plotting.animation import _frames
+from formtrack.scenario.presets import preset_path
 
 
 def _short_run(tmp_path: Path, preset: str) -> Path:

@@ -11,43 +11,41 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "formtrack"
 
-# Layer of each top-level module (docs/api.md); the fraction orders modules within a layer.
+# Layer of each top-level unit (a root module or a package; docs/api.md). Imports point to a
+# lower layer, or sideways within a layer as long as the graph of units stays acyclic.
 LAYERS = {
-    "_types": 0.0,
-    "errors": 0.0,
-    "geometry": 0.5,
-    "formation": 1.0,
-    "paths": 1.0,
-    "models": 1.0,
-    "estimators": 2.0,
-    "laws": 2.3,
-    "closedloop": 2.6,
-    "sensing": 2.0,
-    "safety": 2.0,
-    "presets": 3.0,
-    "scenario": 3.5,
-    "sim": 4.0,
-    "runtime": 4.0,
-    "metrics": 4.0,
-    "records": 4.0,
-    "analysis": 4.0,
-    "plotting": 5.0,
-    "plotting_unicycle": 5.1,
-    "plotting_analysis": 5.1,
-    "animation": 5.2,
-    "experiments": 5.4,
-    "runs": 5.3,
-    "reproduce": 5.6,
-    "sweep": 5.5,
-    "plotting_sweep": 5.0,
-    "preflight": 5.5,
-    "cli": 6.0,
-    "cli_sweep": 6.0,
-    "cli_live": 6.0,
-    "cli_analyze": 6.0,
-    "__main__": 6.0,
-    "__init__": 6.0,
+    # L0 ground: the record, errors, small helpers
+    "_types": 0,
+    "errors": 0,
+    "geometry": 0,
+    "files": 0,
+    # L1 the physical world
+    "formation": 1,
+    "models": 1,
+    "paths": 1,
+    # L2 the per-sample pipeline
+    "estimators": 2,
+    "laws": 2,
+    "controller": 2,
+    "closedloop": 2,
+    "sensing": 2,
+    "safety": 2,
+    # L3 the one place user input is parsed (presets inside)
+    "scenario": 3,
+    # L4 engines, the real-time platform, theory and measurements
+    "sim": 4,
+    "runtime": 4,
+    "analysis": 4,
+    "metrics": 4,
+    # L5 what a command does end to end; pictures
+    "workflows": 5,
+    "plotting": 5,
+    # L6 the command line and the package's front door
+    "cli": 6,
+    "__main__": 6,
+    "__init__": 6,
 }
+MAX_ROOT_MODULES = 12
 
 
 def _modules() -> list[Path]:
@@ -59,6 +57,10 @@ def _top(path: Path) -> str:
     return rel.parts[0] if len(rel.parts) > 1 else rel.stem
 
 
+def _is_unit(name: str) -> bool:
+    return (SRC / f"{name}.py").exists() or (SRC / name / "__init__.py").exists()
+
+
 def _imports(path: Path) -> list[str]:
     tree = ast.parse(path.read_text())
     names = []
@@ -67,31 +69,102 @@ def _imports(path: Path) -> list[str]:
             names += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module:
             names.append(node.module)
+            if node.module == "formtrack":  # `from formtrack import x`: a unit, or the front door
+                names += [
+                    f"formtrack.{a.name}" if _is_unit(a.name) else "formtrack.__init__"
+                    for a in node.names
+                ]
     return names
+
+
+def _unit_imports(path: Path) -> set[str]:
+    me = _top(path)
+    out = set()
+    for name in _imports(path):
+        parts = name.split(".")
+        if parts[0] == "formtrack" and len(parts) > 1 and parts[1] != me:
+            out.add(parts[1])
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {}
+    for path in _modules():
+        graph.setdefault(_top(path), set()).update(_unit_imports(path))
+    return graph
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
 def test_imports_point_down(path: Path) -> None:
     me = _top(path)
     assert me in LAYERS, f"{me} has no layer; add it to LAYERS and docs/api.md"
-    for name in _imports(path):
-        if not name.startswith("formtrack."):
-            continue
-        other = name.split(".")[1]
-        if other == me:
-            continue
-        assert LAYERS[other] < LAYERS[me] or me in ("cli", "__main__", "__init__"), (
-            f"{path.relative_to(SRC)} (L{LAYERS[me]:g}) imports {name} (L{LAYERS[other]:g})"
+    for other in _unit_imports(path):
+        assert other in LAYERS, (
+            f"{path.relative_to(SRC)} imports formtrack.{other}, which has no layer"
         )
+        assert LAYERS[other] <= LAYERS[me], (
+            f"{path.relative_to(SRC)} (L{LAYERS[me]}) imports formtrack.{other} (L{LAYERS[other]})"
+        )
+
+
+def test_the_units_form_no_cycle() -> None:
+    graph = _graph()
+    state: dict[str, int] = {}
+
+    def visit(unit: str, trail: list[str]) -> None:
+        state[unit] = 1
+        for other in sorted(graph.get(unit, ())):
+            assert state.get(other) != 1, f"import cycle: {' -> '.join([*trail, unit, other])}"
+            if other not in state:
+                visit(other, [*trail, unit])
+        state[unit] = 2
+
+    for unit in sorted(graph):
+        if unit not in state:
+            visit(unit, [])
+
+
+def test_sim_and_runtime_never_import_each_other() -> None:
+    graph = _graph()
+    assert "runtime" not in graph["sim"]
+    assert "sim" not in graph["runtime"]
+
+
+def test_only_workflows_and_cli_see_both_sim_and_runtime() -> None:
+    for unit, deps in _graph().items():
+        if {"sim", "runtime"} <= deps:
+            assert unit in ("workflows", "cli"), f"{unit} imports both sim and runtime"
+
+
+def test_the_pictures_never_import_workflows_or_the_cli() -> None:
+    assert not _graph()["plotting"] & {"workflows", "cli"}
+
+
+def test_the_root_holds_few_modules() -> None:
+    root = [p.stem for p in SRC.glob("*.py") if p.stem not in ("__init__", "__main__")]
+    assert len(root) <= MAX_ROOT_MODULES, sorted(root)
+    for p in SRC.iterdir():
+        if p.is_dir() and (p / "__init__.py").exists():
+            assert p.name in LAYERS, f"package {p.name} has no layer"
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
 def test_matplotlib_only_in_plotting(path: Path) -> None:
-    # The picture layer: plotting*, animation (STYLE.md, L5).
-    if _top(path).startswith("plotting") or _top(path) == "animation":
+    # The picture layer: the plotting/ package (STYLE.md, L5).
+    if _top(path) == "plotting":
         return
     for name in _imports(path):
-        assert not name.startswith("matplotlib"), f"{path.name} imports {name}"
+        assert not name.startswith("matplotlib"), f"{path.relative_to(SRC)} imports {name}"
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
+def test_hardware_libraries_only_in_runtime(path: Path) -> None:
+    if _top(path) == "runtime":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] not in ("cv2", "serial", "harvesters"), (
+            f"{path.relative_to(SRC)} imports {name}"
+        )
 
 
 def test_no_eval_or_exec_in_the_package() -> None:

@@ -217,7 +217,7 @@ def test_validate(scenario_file: Path, capsys: pytest.CaptureFixture[str]) -> No
 
 
 def test_default_folder_name_is_one_safe_component(tmp_path: Path) -> None:
-    from formtrack.runs import default_folder
+    from formtrack.workflows.runs import default_folder
 
     s = load_scenario("paper-fig3a").model_copy(update={"name": "../../etc/my run: v2"})
     folder = default_folder(s, tmp_path)

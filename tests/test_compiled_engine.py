@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("numba")
 
-import formtrack.sim.compiled as C  # noqa: N812
+import formtrack.sim.compiled.engine as C  # noqa: N812
 from formtrack.errors import FormtrackError
 from formtrack.formation import Formation
 from formtrack.laws import Law
@@ -19,7 +19,7 @@ from formtrack.paths import Circle, Lemniscate
 from formtrack.scenario import parse_scenario
 from formtrack.sensing import Sensing
 from formtrack.sim import choose_engine, simulate
-from formtrack.sim.kernels import min_distance_member, sincos_array
+from formtrack.sim.compiled.kernels import min_distance_member, sincos_array
 from formtrack.sim.sampled import simulate_sampled
 
 RNG = np.random.default_rng(20240611)

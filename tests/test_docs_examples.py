@@ -33,7 +33,7 @@ def test_a_scenario_example_in_the_docs_is_valid(block: str) -> None:
     assert isinstance(data, dict)
     if not {"robots", "path"} <= data.keys():  # a fragment: the sections it shows
         base: dict[str, Any] = yaml.safe_load(
-            files("formtrack.presets").joinpath(f"{BASE}.yaml").read_text()
+            files("formtrack.scenario.presets").joinpath(f"{BASE}.yaml").read_text()
         )
         data = {**base, **data}
     parse_scenario(data)

@@ -1,4 +1,4 @@
-"""Tests of formtrack.plotting on a hand-built Trajectory (no simulation engine involved)."""
+"""Tests of formtrack.plotting.figures on a hand-built Trajectory (no simulation engine involved)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from formtrack import plotting
 from formtrack._types import Trajectory
+from formtrack.plotting import figures as plotting
 
 N = 3
 OFFSETS = np.array([[0.0, -4.0], [-3.0, 2.0]])  # c_21, c_32 of the paper's Fig. 3
@@ -265,7 +265,7 @@ def test_import_and_render_need_no_pyplot_or_backend(tmp_path: Path) -> None:
     code = f"""
 import sys
 import matplotlib
-from formtrack import plotting
+from formtrack.plotting import figures as plotting
 sys.path.insert(0, {str(Path(__file__).parent)!r})
 from test_plotting import make_trajectory
 plotting.save_figure(plotting.figure_run(make_trajectory()), {str(tmp_path / "x")!r})

@@ -7,9 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formtrack.records import read_trajectory_csv, trajectory_columns, write_trajectory_csv
 from formtrack.scenario import load_preset
 from formtrack.sim import simulate
+from formtrack.workflows.records import (
+    read_trajectory_csv,
+    trajectory_columns,
+    write_trajectory_csv,
+)
 
 
 @pytest.mark.parametrize("preset", ["paper-fig5b", "paper-exp4-sampled"])

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from formtrack.reproduce import TABLE1_PAPER, reproduce
+from formtrack.workflows.reproduce import TABLE1_PAPER, reproduce
 
 
 @pytest.fixture(scope="module")

@@ -18,16 +18,16 @@ pytest.importorskip("cv2")
 import cv2
 
 from formtrack.cli import main as cli
-from formtrack.cli_live import main
-from formtrack.runtime.calibration import Calibration
+from formtrack.cli.live import main
+from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.clock import VirtualClock
+from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.emulation.world import World
 from formtrack.runtime.guard import SafetyLimits
 from formtrack.runtime.loop import LoopSettings, run_live
 from formtrack.runtime.rig import controller_config
-from formtrack.runtime.sim_link import SimulatedLink
+from formtrack.runtime.robots.sim_link import SimulatedLink
 from formtrack.runtime.source import WorldPoseSource
-from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.world import World
 from formtrack.scenario import load_scenario
 
 VIEW = [[-0.13, -0.21], [2.43, 1.71]]  # 2.5 mm per pixel on 1024 x 768

@@ -12,11 +12,11 @@ import pytest
 import serial
 
 from formtrack.errors import RobotLinkError
-from formtrack.runtime import oi
 from formtrack.runtime.clock import RealClock
-from formtrack.runtime.emulator import LINK_LOG, EmulatedFleet
-from formtrack.runtime.serial_link import CreateLink, SerialFleet
-from formtrack.runtime.world import World
+from formtrack.runtime.emulation.emulator import LINK_LOG, EmulatedFleet
+from formtrack.runtime.emulation.world import World
+from formtrack.runtime.robots import oi
+from formtrack.runtime.robots.serial_link import CreateLink, SerialFleet
 
 L = 0.258  # the Create's wheel separation (m), non-unit on purpose
 

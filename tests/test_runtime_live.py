@@ -23,20 +23,20 @@ import numpy as np
 import pytest
 
 pytest.importorskip("cv2")
-from formtrack.cli_live import main, write_live_run
+from formtrack.cli.live import main, write_live_run
 from formtrack.errors import RobotLinkError, SafetyStop
-from formtrack.preflight import planned_scenario
-from formtrack.records import read_trajectory_csv
 from formtrack.runtime.clock import VirtualClock
-from formtrack.runtime.emulator import EmulatedFleet
+from formtrack.runtime.emulation.emulator import EmulatedFleet
+from formtrack.runtime.emulation.world import World
 from formtrack.runtime.loop import run_live
 from formtrack.runtime.rig import controller_config, emulated_rig, loop_settings
-from formtrack.runtime.serial_link import SerialFleet
-from formtrack.runtime.sim_link import SimulatedLink
+from formtrack.runtime.robots.serial_link import SerialFleet
+from formtrack.runtime.robots.sim_link import SimulatedLink
 from formtrack.runtime.source import WorldPoseSource
-from formtrack.runtime.world import World
 from formtrack.scenario import Scenario, load_scenario, parse_scenario
 from formtrack.sim import simulate
+from formtrack.workflows.preflight import planned_scenario
+from formtrack.workflows.records import read_trajectory_csv
 
 
 def _link_log(folder: Path) -> dict[int, list[list[str]]]:
@@ -140,7 +140,7 @@ def test_emulated_real_time_run_converges_like_the_simulation(tmp_path: Path) ->
 
 
 def _start(out: Path, duration: float) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "formtrack.cli_live", "live", "paper-exp1-sampled", "--emulate"]
+    cmd = [sys.executable, "-m", "formtrack.cli.live", "live", "paper-exp1-sampled", "--emulate"]
     cmd += ["--duration", str(duration), "--out", str(out), "--quiet"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from formtrack.runtime import oi
+from formtrack.runtime.robots import oi
 
 
 def test_mode_commands_are_single_opcodes() -> None:

@@ -16,14 +16,14 @@ import pytest
 import yaml
 
 from formtrack.errors import ScenarioError
-from formtrack.runtime.calibration import Calibration
-from formtrack.runtime.camera import FolderCamera
+from formtrack.runtime.camera.calibration import Calibration
+from formtrack.runtime.camera.marks import find_blobs, measure, sample
+from formtrack.runtime.camera.offline import calibrate_image, track_recording
+from formtrack.runtime.camera.sources import FolderCamera
+from formtrack.runtime.camera.tracker import Tracker, TrackerParams, _match
 from formtrack.runtime.clock import VirtualClock
-from formtrack.runtime.marks import find_blobs, measure, sample
-from formtrack.runtime.offline import calibrate_image, track_recording
-from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.tracker import Tracker, TrackerParams, _match
-from formtrack.runtime.world import World
+from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.emulation.world import World
 from formtrack.scenario import load_calibration
 
 VIEW = [[-0.13, -0.21], [2.43, 1.71]]  # 2.56 m x 1.92 m on 1024 x 768: 2.5 mm per pixel

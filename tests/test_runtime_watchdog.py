@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from formtrack.runtime.clock import VirtualClock
+from formtrack.runtime.emulation.world import World
 from formtrack.runtime.guard import SafetyLimits, StallWatchdog
 from formtrack.runtime.loop import LoopSettings, run_live
 from formtrack.runtime.rig import controller_config
-from formtrack.runtime.sim_link import SimulatedLink
+from formtrack.runtime.robots.sim_link import SimulatedLink
 from formtrack.runtime.source import WorldPoseSource
-from formtrack.runtime.world import World
 from formtrack.scenario import load_scenario
 
 

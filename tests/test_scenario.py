@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from formtrack.errors import ScenarioError
-from formtrack.presets import preset_names
 from formtrack.scenario import load_scenario, parse_scenario
+from formtrack.scenario.presets import preset_names
 
 ISSUE_EXAMPLE = """
 name: paper-fig3            # optional

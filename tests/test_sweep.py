@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-from formtrack.cli_sweep import add_sweep_parser
+from formtrack.cli.sweep import add_sweep_parser
 from formtrack.errors import FormtrackError, ScenarioError
 from formtrack.metrics import compute_metrics
 from formtrack.scenario import Scenario, parse_scenario
 from formtrack.sim import simulate
-from formtrack.sweep import (
+from formtrack.workflows.sweep import (
     RESULT_COLUMNS,
     Param,
     SweepAborted,

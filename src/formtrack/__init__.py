@@ -8,7 +8,7 @@ The Python API in a few lines::
     metrics = ft.compute_metrics(traj)              # e_tilde, delta_tilde, ...
     result = ft.run_scenario(scenario, Path("out")) # the CLI's run folder
 
-Plots live in :mod:`formtrack.plotting` (the only module that imports matplotlib).
+Plots live in :mod:`formtrack.plotting` (the only package that imports matplotlib).
 """
 
 from formtrack._types import Trajectory
@@ -46,7 +46,7 @@ def __getattr__(name: str) -> object:
 
         return compute_metrics
     if name == "run_scenario":
-        from formtrack.runs import run_scenario
+        from formtrack.workflows.runs import run_scenario
 
         return run_scenario
     raise AttributeError(f"module 'formtrack' has no attribute {name!r}")

@@ -26,3 +26,10 @@ class SafetyStop(FormtrackError):
 
 class RobotLinkError(FormtrackError, OSError):
     """A robot link (serial port, emulator, network) failed."""
+
+
+class OutputError(FormtrackError, OSError):
+    """A file or folder could not be written (read-only, missing, full disk, not a folder).
+
+    The message names the path and the reason on one line.
+    """

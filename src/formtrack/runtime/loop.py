@@ -10,7 +10,7 @@ dropped frames are counted, and everything goes to the crash-safe log
 However the run ends (its duration, Ctrl-C or SIGTERM, a safety stop, a lost link, an
 error), every robot is stopped first, then the log is closed. The result holds the run's
 :class:`~formtrack.Trajectory` (the simulator's record) and its ``timing``;
-:func:`formtrack.cli_live.write_live_run` turns them into ``trajectory.csv`` and
+:func:`formtrack.cli.live.write_live_run` turns them into ``trajectory.csv`` and
 ``metrics.json`` (the runtime layer does not import the metrics and records modules).
 """
 

@@ -7,7 +7,7 @@
 * :func:`emulated_rig` (``--emulate``): emulated Creates on pseudo-terminals driven through
   the real serial driver, filmed by the synthetic camera through the real tracker; in real
   time the emulated hardware runs in a process of its own
-  (:class:`~formtrack.runtime.testbed.Testbed`), as a lab's camera and robots would.
+  (:class:`~formtrack.runtime.emulation.testbed.Testbed`), as a lab's camera and robots would.
 """
 
 from __future__ import annotations
@@ -24,20 +24,20 @@ import yaml
 from formtrack._types import BoolArray, FloatArray
 from formtrack.errors import FormtrackError
 from formtrack.models import UnicycleModel
-from formtrack.runtime.calibration import Calibration
-from formtrack.runtime.camera import open_camera
+from formtrack.runtime.camera.calibration import Calibration
+from formtrack.runtime.camera.sources import open_camera
+from formtrack.runtime.camera.tracker import Tracker, TrackerParams
 from formtrack.runtime.clock import Clock, RealClock, VirtualClock
 from formtrack.runtime.controller import ControllerConfig
-from formtrack.runtime.emulator import EmulatedFleet
+from formtrack.runtime.emulation.emulator import EmulatedFleet
+from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.emulation.testbed import Testbed, TestbedSpec
+from formtrack.runtime.emulation.world import World
 from formtrack.runtime.guard import SafetyLimits
 from formtrack.runtime.interfaces import PoseSource, RobotLink
 from formtrack.runtime.loop import Deadlines, LoopSettings
-from formtrack.runtime.serial_link import SerialFleet
+from formtrack.runtime.robots.serial_link import SerialFleet
 from formtrack.runtime.source import CameraPoseSource
-from formtrack.runtime.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.testbed import Testbed, TestbedSpec
-from formtrack.runtime.tracker import Tracker, TrackerParams
-from formtrack.runtime.world import World
 from formtrack.scenario import LiveSpec, Scenario, UnicycleRobotsSpec
 
 #: Margin around the planned run that the emulated camera also films (m).
@@ -249,7 +249,7 @@ def emulated_rig(
     extent : (2, 2) bounding box of the planned run, to frame the camera's view
     clock : default real time; a :class:`VirtualClock` gives a lock-step run
     separate_process : run the emulated robots and camera in a child process
-        (:class:`~formtrack.runtime.testbed.Testbed`); default: yes in real time, and a
+        (:class:`~formtrack.runtime.emulation.testbed.Testbed`); default: yes in real time, and a
         lock-step run (which shares its virtual clock) always runs in this process
     """
     live = live_spec(scenario)

@@ -11,10 +11,10 @@ import time
 import numpy as np
 
 from formtrack._types import FloatArray
+from formtrack.runtime.camera.tracker import Tracker, TrackState
 from formtrack.runtime.clock import Clock, FramePacer
+from formtrack.runtime.emulation.world import World
 from formtrack.runtime.interfaces import FrameSource, SourceInfo
-from formtrack.runtime.tracker import Tracker, TrackState
-from formtrack.runtime.world import World
 from formtrack.sensing import Sensing, measure_poses
 
 

@@ -65,7 +65,7 @@ def load_scenario(source: str | FilePath | Mapping[str, Any]) -> Scenario:
     """
     if isinstance(source, Mapping):
         return parse_scenario(source)
-    from formtrack.presets import preset_names
+    from formtrack.scenario.presets import preset_names
 
     path = FilePath(source)
     if not path.is_file() and str(source) in preset_names():
@@ -75,7 +75,7 @@ def load_scenario(source: str | FilePath | Mapping[str, Any]) -> Scenario:
 
 def load_preset(name: str) -> Scenario:
     """Load the bundled preset ``name`` (``formtrack scenarios`` lists them)."""
-    from formtrack.presets import preset_names, preset_path
+    from formtrack.scenario.presets import preset_names, preset_path
 
     if name not in preset_names():
         close = difflib.get_close_matches(name, preset_names(), n=1)
@@ -86,7 +86,7 @@ def load_preset(name: str) -> Scenario:
 
 def read_yaml(path: FilePath, label: str) -> Any:
     """Read a YAML file safely (no tags, no duplicate keys) with one-line errors."""
-    from formtrack.presets import preset_names
+    from formtrack.scenario.presets import preset_names
 
     if not path.exists():
         hint = ""

@@ -2,7 +2,7 @@
 
 ``simulation.engine`` picks the sampled-data implementation: ``reference`` is
 :func:`formtrack.sim.sampled.simulate_sampled` (every sensing and safety feature), ``compiled``
-the numba engine of :mod:`formtrack.sim.compiled` (ideal or quantised sensing, no avoidance;
+the numba engine of :mod:`formtrack.sim.compiled.engine` (ideal or quantised sensing, no avoidance;
 needs the ``fast`` extra), and ``auto`` (the default) takes the compiled engine when the
 scenario is within its scope, numba is installed and the fleet has at least
 :data:`COMPILED_MIN_ROBOTS` robots (below that the reference engine finishes before the compiled
@@ -18,7 +18,7 @@ from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.models import PointModel
 from formtrack.scenario import Scenario
-from formtrack.sim import compiled
+from formtrack.sim.compiled import engine as compiled
 from formtrack.sim.continuous import choose_solver, simulate_continuous
 from formtrack.sim.exact import simulate_exact
 from formtrack.sim.sampled import Avoidance, simulate_sampled

@@ -1,0 +1,302 @@
+"""The live commands of ``formtrack``: ``live``, ``recover``, ``track`` and ``calibrate``.
+
+``cli.build_parser`` calls :func:`add_live_parsers`. Heavy imports (OpenCV, pyserial, the
+runtime) happen inside the commands; every user error ends as one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from formtrack.cli._common import Parser, positive, run_command
+from formtrack.errors import FormtrackError
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be X,Y in metres, got {text!r}") from None
+    return x, y
+
+
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 1-99 (SCHED_FIFO priorities), got {value}")
+    return value
+
+
+def _new_folder(out: Path | None, name: str) -> Path:
+    if out is None:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"live-{name}-{stamp}"
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise FormtrackError(
+            f"--out {out}: exists and is not an empty folder; a live log is never overwritten"
+        )
+    return out
+
+
+def write_live_run(result: Any) -> dict[str, Any]:
+    """Write a live run's ``trajectory.csv`` and ``metrics.json`` (the simulator's format plus
+    ``timing`` and ``stop_reason``) into its folder; return the metrics.
+
+    Parameters
+    ----------
+    result : a :class:`formtrack.runtime.loop.LiveResult`
+    """
+    from formtrack.metrics import compute_metrics
+    from formtrack.workflows.records import (
+        METRICS_FILE,
+        TRAJECTORY_FILE,
+        write_json,
+        write_trajectory_csv,
+    )
+
+    traj = result.trajectory
+    metrics: dict[str, Any] = {}
+    if traj is not None and traj.t.shape[0] > 1:
+        metrics = compute_metrics(traj).to_dict()
+        metrics["dropped_frames"] = result.timing["dropped_frames"]
+    if traj is not None:
+        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)
+    metrics |= {
+        **result.metadata,
+        "law": None if traj is None else traj.metadata.get("law"),
+        "engine": "live",
+        "stop_reason": result.stop_reason,
+        "timing": result.timing,
+    }
+    write_json(metrics, result.folder / METRICS_FILE)
+    return metrics
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    from formtrack.runtime.loop import StopRequest, run_live, stop_on_signals
+    from formtrack.runtime.rig import controller_config, emulated_rig, hardware_rig, loop_settings
+    from formtrack.scenario import load_scenario
+    from formtrack.workflows.preflight import preflight
+
+    scenario = load_scenario(args.scenario)
+    duration = args.duration if args.duration is not None else scenario.simulation.t_final
+    settings = dataclasses.replace(loop_settings(scenario, duration), priority=args.priority)
+    report = preflight(scenario, duration)
+    for issue in report.issues:
+        print(f"pre-flight: {issue}")
+    if not args.force:
+        report.raise_for_issues()
+    folder = _new_folder(args.out, scenario.name or "run")
+    base = Path(args.scenario).resolve().parent if Path(args.scenario).is_file() else None
+    rig = (
+        emulated_rig(scenario, folder, extent=report.extent)
+        if args.emulate
+        else hardware_rig(scenario, base)
+    )
+    (folder / "scenario.yaml").write_text(scenario.to_yaml(), encoding="utf-8")
+    stop = StopRequest()
+    meta = {"scenario": scenario.name, "mode": "emulated" if args.emulate else "hardware"}
+    try:
+        with stop_on_signals(stop):
+            result = run_live(
+                controller_config(scenario),
+                rig.source,
+                rig.link,
+                folder,
+                settings,
+                stop=stop,
+                truth=rig.truth if args.emulate else None,
+                metadata=meta,
+            )
+    finally:
+        rig.close()
+    metrics = write_live_run(result)
+    if not args.quiet:
+        print(_summary(metrics, folder))
+    if result.error is not None:
+        raise result.error
+    return 130 if result.stop_reason.startswith(("interrupted", "terminated")) else 0
+
+
+def _summary(metrics: dict[str, Any], folder: Path) -> str:
+    timing = metrics["timing"]
+
+    def ms(key: str) -> str:
+        v = timing.get(key)
+        return "-" if v is None else f"{v:.3f} ms"
+
+    rows = [
+        ("stop_reason", str(metrics["stop_reason"])),
+        ("frames", f"{timing['frames']} ({timing['dropped_frames']} dropped)"),
+        ("latency p50 / p99", f"{ms('latency_ms_p50')} / {ms('latency_ms_p99')}"),
+        ("deadline_misses", str(timing["deadline_misses"])),
+        ("e_tilde", f"{metrics['e_tilde']:.6g}" if "e_tilde" in metrics else "-"),
+        (
+            "final_error_norm",
+            f"{metrics['final_error_norm']:.6g}" if "final_error_norm" in metrics else "-",
+        ),
+        ("wrote", str(folder)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from formtrack.runtime.recovery import recover_run
+    from formtrack.workflows.records import METRICS_FILE
+
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise FormtrackError(f"{folder}: no such run folder")
+    if (folder / METRICS_FILE).exists() and not args.force:
+        raise FormtrackError(
+            f"{folder}: already has {METRICS_FILE} (the run finished); --force rebuilds it"
+        )
+    metrics = write_live_run(recover_run(folder))
+    if not args.quiet:
+        print(_summary(metrics, folder))
+    return 0
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from formtrack.runtime.camera.calibration import Calibration
+    from formtrack.runtime.camera.offline import track_recording
+    from formtrack.runtime.camera.sources import open_camera
+    from formtrack.runtime.camera.tracker import Tracker, TrackerParams
+    from formtrack.runtime.rig import tracker_params
+
+    calibration = Calibration.load(args.calib)
+    initial = None
+    if args.scenario is not None:
+        from formtrack.scenario import load_scenario
+
+        scenario = load_scenario(args.scenario)
+        if scenario.n_robots != args.robots:
+            raise FormtrackError(
+                f"--robots {args.robots} but the scenario has {scenario.n_robots} robots"
+            )
+        params = tracker_params(scenario)
+        initial = scenario.initial_states()
+    else:
+        params = TrackerParams(offset=args.offset, threshold=args.threshold)
+    source = Path(args.source)
+    if source.is_dir():
+        camera = open_camera("folder", str(source), fps=args.fps)
+    elif args.source.isdigit():
+        camera = open_camera("opencv", int(args.source), fps=args.fps)
+    else:
+        if not source.exists():
+            raise FormtrackError(f"{args.source}: no such video file or image folder")
+        camera = open_camera("opencv", args.source, fps=args.fps)
+    out = _new_folder(args.out, "track") if args.out is not None else Path(".")
+    summary = track_recording(
+        camera, Tracker(calibration, params, args.robots), out, initial, args.max_frames
+    )
+    if not args.quiet:
+        seen = "  ".join(f"R{i + 1} {f:.0%}" for i, f in enumerate(summary.seen_fraction))
+        print(f"tracked {summary.frames} frames; seen {seen}; wrote {summary.path}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from formtrack.runtime.camera.calibration import _cv2
+    from formtrack.runtime.camera.offline import calibrate_image
+
+    cv2 = _cv2()
+    image = cv2.imread(str(args.image), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise FormtrackError(f"{args.image}: not a readable image")
+    calibration, pixels, residuals = calibrate_image(image, args.world, args.threshold)
+    data = calibration.to_dict(pixels, args.world)
+    if args.out.exists() and not args.force:
+        raise FormtrackError(f"--out {args.out}: exists; pass --force to replace it")
+    args.out.write_text(
+        "# formtrack calibrate: floor marks matched to world points\n"
+        f"# residuals (m): {', '.join(f'{r:.4f}' for r in residuals)}\n"
+        + yaml.safe_dump(data, sort_keys=False, default_flow_style=None),
+        encoding="utf-8",
+    )
+    if not args.quiet:
+        print(
+            f"matched {len(pixels)} marks; largest residual {residuals.max() * 1000:.2f} mm; "
+            f"wrote {args.out}"
+        )
+    return 0
+
+
+def add_live_parsers(sub: Any) -> None:
+    """Add ``live``, ``recover``, ``track`` and ``calibrate`` to the ``formtrack`` sub-parsers."""
+    lv = sub.add_parser("live", help="run a scenario on robots (or --emulate them) in real time")
+    lv.add_argument("scenario", help="scenario YAML file (with a live: section) or preset name")
+    lv.add_argument(
+        "--emulate",
+        action="store_true",
+        help="emulated Creates on pseudo-terminals and a synthetic camera (no hardware)",
+    )
+    lv.add_argument("--duration", type=positive, default=None, help="seconds (default t_final)")
+    lv.add_argument("--out", type=Path, default=None, help="run folder (default runs/live-...)")
+    lv.add_argument("--force", action="store_true", help="start despite pre-flight issues")
+    lv.add_argument(
+        "--priority",
+        type=_priority,
+        default=None,
+        metavar="N",
+        help="run the loop at real-time priority N, 1-99 (Linux SCHED_FIFO; needs root or "
+        "an rtprio limit)",
+    )
+    lv.add_argument("--quiet", action="store_true")
+    lv.set_defaults(func=_cmd_live)
+
+    rc = sub.add_parser(
+        "recover", help="rebuild trajectory.csv and metrics.json of a killed live run"
+    )
+    rc.add_argument("folder", help="the live run's folder (its crash-safe log)")
+    rc.add_argument("--force", action="store_true", help="replace an existing metrics.json")
+    rc.add_argument("--quiet", action="store_true")
+    rc.set_defaults(func=_cmd_recover)
+
+    tr = sub.add_parser("track", help="track a recording offline into poses.csv")
+    tr.add_argument("source", help="video file, image folder, or camera index")
+    tr.add_argument("--calib", type=Path, required=True, help="calibration YAML file")
+    tr.add_argument("--robots", type=int, required=True, help="number of robots")
+    tr.add_argument("--out", type=Path, default=None, help="output folder for poses.csv")
+    tr.add_argument("--scenario", default=None, help="initial identities and marks from it")
+    tr.add_argument("--fps", type=positive, default=None, help="frame rate if not in the file")
+    tr.add_argument("--offset", type=positive, default=0.15, help="rear-to-front mark distance")
+    tr.add_argument("--threshold", type=int, default=100, help="grey level of the marks")
+    tr.add_argument("--max-frames", type=int, default=None)
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_cmd_track)
+
+    ca = sub.add_parser("calibrate", help="make a calibration file from an image of floor marks")
+    ca.add_argument("image", type=Path, help="image of white marks at known floor points")
+    ca.add_argument(
+        "--world", type=_point, nargs="+", required=True, metavar="X,Y", help="the marks (m)"
+    )
+    ca.add_argument("--out", type=Path, default=Path("calibration.yaml"))
+    ca.add_argument("--threshold", type=int, default=100)
+    ca.add_argument("--force", action="store_true", help="replace an existing --out")
+    ca.add_argument("--quiet", action="store_true")
+    ca.set_defaults(func=_cmd_calibrate)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m formtrack.cli.live live|recover|track|calibrate ...``: the live commands."""
+    parser = Parser(prog="formtrack", description="formtrack's live commands")
+    add_live_parsers(parser.add_subparsers(dest="command", required=True, parser_class=Parser))
+    return run_command(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Seeing the robots: frame sources, calibration, mark detection, the tracker, offline tools."""

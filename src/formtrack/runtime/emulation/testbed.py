@@ -1,0 +1,413 @@
+"""The emulated test bed in a process of its own: emulated Creates and the synthetic camera.
+
+On a lab rig the camera and the robots are hardware of their own: the loop's process only
+waits for a frame, tracks it, computes and writes the commands. Emulated inside that process,
+the robots' pty threads and the renderer compete with the loop for its core and its GIL, and
+the loop's latency measures the emulation, not the loop. So in real time ``--emulate`` runs
+them in a child process (:class:`Testbed`):
+
+* the child owns the :class:`~formtrack.runtime.emulation.world.World`, the
+  :class:`~formtrack.runtime.emulation.emulator.EmulatedFleet` (ptys, ``link.log``) and the
+  :class:`~formtrack.runtime.emulation.synthetic.SyntheticCamera`; the loop opens the ptys with the
+  real serial driver, as before;
+* frames go through a ring of shared-memory slots, as a frame grabber's DMA buffers: the
+  child renders each frame straight into the next slot and announces it (frame number and
+  slot) on a pipe; the loop's :class:`SharedFrameCamera` takes the newest frame announced,
+  copies it out (the capture step) and checks that the slot was not rewritten meanwhile (a
+  sequence lock);
+* each slot's header carries the frame's time and the robots' true poses (``truth.csv``);
+* with two CPUs or more, the child runs on the last one and the loop's thread on the others
+  (:func:`split_cpus`): woken by the loop's writes to their ptys, the emulated Creates would
+  otherwise run on the loop's CPU (Linux places a woken thread near its waker) and hold the
+  loop up in the middle of sending, which a lab's robots, on radios of their own, never do.
+
+The child renders nothing until the loop's first read (so fault times count from the run's
+first frame, as in one process), ignores Ctrl-C (the loop stops the robots first), and exits
+when told to or when the loop's process is gone (its pipe breaks).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import mmap
+import os
+import pickle
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formtrack._types import BoolArray, FloatArray
+from formtrack.errors import FormtrackError
+from formtrack.runtime.clock import RealClock
+from formtrack.runtime.emulation.emulator import UPDATE_PERIOD, EmulatedFleet
+from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
+from formtrack.runtime.emulation.world import World
+from formtrack.runtime.interfaces import Frame
+
+#: Frames the ring holds: the child rewrites a slot SLOTS frames after filling it.
+SLOTS = 8
+_HEADER = 2  # float64s before the truth: frame index, frame time
+_ANNOUNCE = struct.Struct("<qq")  # frame index, slot
+_START_TIMEOUT = 30.0
+
+
+@dataclass(frozen=True, eq=False)
+class TestbedSpec:
+    """What the child process emulates (plain, picklable data).
+
+    Parameters
+    ----------
+    poses : (n, 3) initial poses of the robots
+    axle_length : wheel separation L (m)
+    geometry : the synthetic camera's optics and placement
+    fps : frame rate (Hz)
+    offset : l, rear-to-front mark distance (m)
+    folder : the run folder (``link.log`` goes there)
+    rear_diameter, front_diameter, blur, noise, exposure, seed : the synthetic camera's
+    model, update_period, flush_interval : the emulated Creates'
+    hide : ``(robot, at, until)`` occlusions (0-based robot; run times in s; until None: on)
+    unplug : ``(robot, at)`` links pulled at run time ``at`` (s)
+    cpus : the CPUs the child runs on, the loop's thread keeping to the others; None: as
+        :func:`split_cpus` says
+    """
+
+    poses: FloatArray
+    axle_length: float
+    geometry: CameraGeometry
+    fps: float
+    offset: float
+    folder: Path
+    rear_diameter: float = 0.06
+    front_diameter: float = 0.04
+    blur: float = 0.7
+    noise: float = 1.5
+    exposure: float = 1.0
+    seed: int = 0
+    model: str = "create"
+    update_period: float = UPDATE_PERIOD
+    flush_interval: float = 0.2
+    hide: list[tuple[int, float, float | None]] = field(default_factory=list)
+    unplug: list[tuple[int, float]] = field(default_factory=list)
+    cpus: tuple[int, ...] | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of robots."""
+        return int(self.poses.shape[0])
+
+
+class _Ring:
+    """The shared frame slots: ``header (SLOTS, 2 + 3 n)`` float64 and ``images (SLOTS, h, w)``."""
+
+    def __init__(self, buffer: mmap.mmap, n: int, shape: tuple[int, int]) -> None:
+        width = _HEADER + 3 * n
+        head_bytes = SLOTS * width * 8
+        self.header = np.frombuffer(buffer, np.float64, SLOTS * width).reshape(SLOTS, width)
+        self.images = np.frombuffer(buffer, np.uint8, SLOTS * shape[0] * shape[1], head_bytes)
+        self.images = self.images.reshape(SLOTS, *shape)
+
+    @staticmethod
+    def size(n: int, shape: tuple[int, int]) -> int:
+        return SLOTS * ((_HEADER + 3 * n) * 8 + shape[0] * shape[1])
+
+
+def _shm_dir() -> str | None:
+    return "/dev/shm" if Path("/dev/shm").is_dir() else None
+
+
+def split_cpus() -> tuple[set[int], set[int]] | None:
+    """CPUs for the loop and for the test bed: the last CPU this process may use for the test
+    bed, the others for the loop; None with one CPU (or where affinity cannot be set)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    return set(cpus[:-1]), {cpus[-1]}
+
+
+class Testbed:
+    """The emulated robots and camera of ``spec``, running in a child process.
+
+    Parameters
+    ----------
+    spec : what to emulate
+    """
+
+    def __init__(self, spec: TestbedSpec) -> None:
+        self._loop_cpus: set[int] | None = None
+        self._pinned: tuple[int, set[int]] | None = None  # the loop's thread and its CPUs
+        if spec.cpus is None:
+            split = split_cpus()
+            if split is not None:
+                self._loop_cpus = split[0]
+                spec = dataclasses.replace(spec, cpus=tuple(sorted(split[1])))
+        elif hasattr(os, "sched_getaffinity"):
+            self._loop_cpus = os.sched_getaffinity(0) - set(spec.cpus) or None
+        self.spec = spec
+        w, h = spec.geometry.resolution
+        self.shape = (h, w)
+        fd, path = tempfile.mkstemp(prefix="formtrack-frames-", dir=_shm_dir())
+        try:
+            os.ftruncate(fd, _Ring.size(spec.n, self.shape))
+            self._map = mmap.mmap(fd, 0)
+        except BaseException:
+            os.unlink(path)
+            raise
+        finally:
+            os.close(fd)
+        frames_r, frames_w = os.pipe()
+        control_r, control_w = os.pipe()
+        cpus = ",".join(str(c) for c in spec.cpus or ())
+        self._frames = Connection(frames_r, writable=False)
+        self._control = Connection(control_w, readable=False)
+        try:
+            # A fresh interpreter (not fork: the loop's process may hold threads and locks;
+            # not multiprocessing's spawn: it would re-run the caller's main script).
+            self._proc: subprocess.Popen[bytes] | None = subprocess.Popen(
+                [sys.executable, "-c", _CHILD, str(frames_w), str(control_r), cpus],
+                stdin=subprocess.PIPE,
+                pass_fds=(frames_w, control_r),
+            )
+            os.close(frames_w)
+            os.close(control_r)
+            stdin = self._proc.stdin
+            if stdin is not None:
+                stdin.write(pickle.dumps((spec, path)))
+                stdin.close()
+            self.ports = self._handshake()
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(path)  # both processes have it mapped: freed when both are gone
+        self.ring = _Ring(self._map, spec.n, self.shape)
+        self.camera = SharedFrameCamera(self)
+        self._truth = np.array(spec.poses, dtype=np.float64)
+
+    def _handshake(self) -> list[str]:
+        if not self._frames.poll(_START_TIMEOUT):
+            raise FormtrackError(f"the emulated test bed did not start in {_START_TIMEOUT:g} s")
+        try:
+            kind, data = self._frames.recv()
+        except EOFError:
+            raise FormtrackError("the emulated test bed exited while starting") from None
+        if kind != "ready":
+            raise FormtrackError(f"the emulated test bed failed to start: {data}")
+        return list(data)
+
+    def truth(self, t: float) -> FloatArray:
+        """The robots' true poses in the last frame read (``t`` is that frame's time)."""
+        return self._truth
+
+    def keep_loop_apart(self) -> None:
+        """Keep the calling thread (the loop's) off the child's CPUs until :meth:`close`."""
+        if self._loop_cpus is None or self._pinned is not None:
+            return
+        before = os.sched_getaffinity(0)
+        with contextlib.suppress(OSError):  # only a speed-up
+            os.sched_setaffinity(0, self._loop_cpus)
+            self._pinned = (threading.get_native_id(), before)
+
+    def send(self, message: str) -> None:
+        """Tell the child ``"start"`` (render frames from now) or ``"stop"``."""
+        with contextlib.suppress(OSError):
+            self._control.send_bytes(message.encode())
+
+    def close(self) -> None:
+        """Stop the child (it closes the ptys and ``link.log``) and release the frame ring."""
+        proc = getattr(self, "_proc", None)
+        if proc is not None:
+            self.send("stop")
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(1.0)
+            self._proc = None
+        for conn in (getattr(self, "_frames", None), getattr(self, "_control", None)):
+            if conn is not None:
+                conn.close()
+        pinned, self._pinned = getattr(self, "_pinned", None), None
+        if pinned is not None:
+            with contextlib.suppress(OSError):  # the loop's thread may be gone
+                os.sched_setaffinity(pinned[0], pinned[1])
+        self.ring = None  # type: ignore[assignment]
+        self.camera = None  # type: ignore[assignment]
+        if getattr(self, "_map", None) is not None:
+            with contextlib.suppress(BufferError):
+                self._map.close()
+
+
+class SharedFrameCamera:
+    """The loop's side of the test bed's camera: a :class:`~formtrack.runtime.interfaces.
+    FrameSource` over the shared frame ring.
+
+    ``read`` waits for the child's next frame, skips to the newest one if several are waiting
+    (a late reader loses frames, which show up as gaps in the frame numbers), and copies it
+    out of its slot: the returned image stays valid until the read after next.
+    """
+
+    def __init__(self, testbed: Testbed) -> None:
+        self._bed = testbed
+        self.fps = testbed.spec.fps
+        self._buffers = [np.empty(testbed.shape, np.uint8) for _ in range(2)]
+        self._turn = 0
+        self._started = False
+        self._read = False  # the first read takes frame 0: fault times count from it
+
+    def read(self) -> Frame:
+        """The newest frame (raises :class:`~formtrack.errors.FormtrackError` if the child
+        stopped)."""
+        bed = self._bed
+        if not self._started:
+            bed.keep_loop_apart()
+            bed.send("start")
+            self._started = True
+        ring = bed.ring
+        image = self._buffers[self._turn]
+        while True:
+            k, slot = self._next_frame(newest=self._read)
+            if ring.header[slot, 0] != k:
+                continue  # already overwritten: wait for a newer frame
+            np.copyto(image, ring.images[slot])
+            t = float(ring.header[slot, 1])
+            truth = ring.header[slot, _HEADER:].reshape(-1, 3).copy()
+            if ring.header[slot, 0] == k:  # the slot did not change while copying
+                break
+        self._turn ^= 1
+        self._read = True
+        bed._truth = truth
+        return Frame(t, image, k, time.monotonic())
+
+    def _next_frame(self, newest: bool) -> tuple[int, int]:
+        conn = self._bed._frames
+        try:
+            msg = conn.recv_bytes()
+            while newest and conn.poll():
+                msg = conn.recv_bytes()
+        except (EOFError, OSError):
+            raise FormtrackError("the emulated test bed stopped delivering frames") from None
+        if len(msg) != _ANNOUNCE.size:
+            text = msg.decode(errors="replace").strip()
+            raise FormtrackError(f"the emulated test bed failed: {text}")
+        k, slot = _ANNOUNCE.unpack(msg)
+        return int(k), int(slot)
+
+    def close(self) -> None:
+        """Nothing to release (the test bed owns the ring)."""
+
+
+# ---------------------------------------------------------------------- the child process
+
+# The child takes its CPUs (argv[3], e.g. "1" or "2,3"; "" for any) before anything is
+# imported: the threads numpy's BLAS and OpenCV start on import inherit them. (Only a speed-up:
+# a system that refuses it runs the child anywhere.)
+_CHILD = """import contextlib, os, sys
+if sys.argv[3]:
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, {int(c) for c in sys.argv[3].split(",")})
+from formtrack.runtime.emulation.testbed import child_main
+child_main()
+"""
+
+
+def child_main() -> None:
+    """Entry point of the child: ``python -c _CHILD FRAMES_FD CONTROL_FD CPUS``, the spec on
+    stdin."""
+    spec, path = pickle.loads(sys.stdin.buffer.read())
+    frames = Connection(int(sys.argv[1]), readable=False)
+    control = Connection(int(sys.argv[2]), writable=False)
+    _serve(spec, path, frames, control)
+
+
+def _hidden(spec: TestbedSpec) -> Any:
+    if not spec.hide:
+        return None
+
+    def hidden(t: float) -> BoolArray:
+        mask = np.zeros(spec.n, dtype=bool)
+        for robot, at, until in spec.hide:
+            if t >= at and (until is None or t < until):
+                mask[robot] = True
+        return mask
+
+    return hidden
+
+
+def _serve(spec: TestbedSpec, path: str, frames: Connection, control: Connection) -> None:
+    """The child: emulate, then render a frame per period until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it stops the robots
+    clock = RealClock()
+    fleet: EmulatedFleet | None = None
+    try:
+        with open(path, "r+b") as fh:
+            buffer = mmap.mmap(fh.fileno(), 0)
+        ring = _Ring(buffer, spec.n, (spec.geometry.resolution[1], spec.geometry.resolution[0]))
+        t0 = clock.now()
+        world = World(spec.poses, spec.axle_length, t0)
+        fleet = EmulatedFleet(
+            world,
+            clock,
+            spec.folder,
+            origin=t0,
+            model=spec.model,
+            update_period=spec.update_period,
+            axle_length=spec.axle_length,
+            flush_interval=spec.flush_interval,
+        )
+        camera = SyntheticCamera(
+            world,
+            clock,
+            spec.geometry,
+            spec.fps,
+            offset=spec.offset,
+            rear_diameter=spec.rear_diameter,
+            front_diameter=spec.front_diameter,
+            blur=spec.blur,
+            noise=spec.noise,
+            exposure=spec.exposure,
+            seed=spec.seed,
+            hidden=_hidden(spec),
+            events=[(at, functools.partial(fleet.unplug, robot)) for robot, at in spec.unplug],
+        )
+        camera.render(np.asarray(spec.poses))  # OpenCV's first calls: not in frame 0
+        frames.send(("ready", fleet.ports))
+        if control.recv_bytes() != b"start":
+            return
+        slot = 0
+        while not control.poll():
+            ring.header[slot, 0] = -1.0  # the slot is being written
+            frame = camera.read(ring.images[slot])  # rendered straight into the slot
+            ring.header[slot, 1] = frame.t
+            ring.header[slot, _HEADER:] = camera.truth.ravel()
+            ring.header[slot, 0] = frame.index
+            frames.send_bytes(_ANNOUNCE.pack(frame.index, slot))
+            slot = (slot + 1) % SLOTS
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        pass  # the loop's process is gone, or closed the pipes
+    except Exception as exc:  # report any failure to the loop, in one line
+        text = f"{type(exc).__name__}: {exc}".ljust(_ANNOUNCE.size + 1)
+        with contextlib.suppress(OSError):
+            if fleet is None:
+                frames.send(("error", text.strip()))
+            else:
+                frames.send_bytes(text.encode())
+        traceback.print_exc()
+    finally:
+        if fleet is not None:
+            fleet.close()

@@ -1,0 +1,42 @@
+"""``formtrack animate``: a run folder (simulated, sampled, live or recovered) as a GIF or MP4."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+from formtrack.errors import FormtrackError
+from formtrack.plotting.animation import animate
+from formtrack.scenario import load_scenario
+from formtrack.workflows.records import SCENARIO_FILE, TRAJECTORY_FILE, read_trajectory_csv
+
+
+def animate_run(
+    folder: Path,
+    out: Path | None = None,
+    *,
+    fps: float = 20.0,
+    speed: float = 4.0,
+    trail: float = 8.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Animate the run in ``folder`` (a ``formtrack run`` or live-run folder)."""
+    if not (folder / TRAJECTORY_FILE).is_file():
+        raise FormtrackError(f"{folder}: not a run folder (no {TRAJECTORY_FILE})")
+    traj = read_trajectory_csv(folder / TRAJECTORY_FILE)
+    parents = None
+    if (folder / SCENARIO_FILE).is_file():
+        scenario = load_scenario(folder / SCENARIO_FILE)
+        parents = scenario.build_formation().parents
+        meta = {"scenario": scenario.name, "law": scenario.build_law().label}
+        traj = replace(traj, metadata={**traj.metadata, **meta})
+    return animate(
+        traj,
+        out or folder / "animation.gif",
+        parents=parents,
+        fps=fps,
+        speed=speed,
+        trail=trail,
+        progress=progress,
+    )

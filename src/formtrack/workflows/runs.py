@@ -1,0 +1,240 @@
+"""A run on disk: a scenario in, a folder with the trajectory, metrics, scenario and figures out.
+
+The folder is assembled in a hidden sibling and moved into place only when everything is
+written, so a failed or interrupted run leaves no half-written output, and an existing folder
+is never touched unless ``force`` is set.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from datetime import datetime
+from pathlib import Path
+
+from formtrack._types import Trajectory
+from formtrack.errors import FormtrackError
+from formtrack.metrics import Metrics, compute_metrics
+from formtrack.scenario import Scenario
+from formtrack.sim import choose_engine, simulate
+from formtrack.sim.compiled.batch import BatchResult
+from formtrack.workflows.records import (
+    METRICS_FILE,
+    SCENARIO_FILE,
+    TRAJECTORY_FILE,
+    write_json,
+    write_trajectory_csv,
+)
+
+FIGURES_DIR = "figures"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What :func:`run_scenario` produced."""
+
+    folder: Path
+    scenario: Scenario
+    trajectory: Trajectory
+    metrics: Metrics
+    wall_time: float
+
+
+def default_folder(scenario: Scenario, root: Path = Path("runs")) -> Path:
+    """A new folder under ``root`` named after the scenario and the time."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    # A scenario's name is free text: keep it to one safe path component.
+    label = re.sub(r"[^A-Za-z0-9._-]+", "-", scenario.name or "run").strip("-.") or "run"
+    base = root / f"{label[:80]}-{stamp}"
+    folder, k = base, 2
+    while folder.exists():
+        folder, k = Path(f"{base}-{k}"), k + 1
+    return folder
+
+
+def check_output_folder(folder: Path, force: bool) -> None:
+    """Refuse a folder that exists and holds anything, unless ``force``."""
+    if folder.exists() and not folder.is_dir():
+        raise FormtrackError(f"--out {folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()) and not force:
+        raise FormtrackError(
+            f"--out {folder}: folder exists and is not empty; pass --force to replace its run files"
+        )
+
+
+#: Most robot-rows (output rows x robots) a run folder's ``trajectory.csv`` may hold: about
+#: 1.2 GB of arrays and 3 GB of CSV for unicycles. Larger runs use ``--metrics-only``.
+MAX_RECORD_ROBOT_ROWS = 10_000_000
+
+
+def check_record_size(scenario: Scenario) -> None:
+    """Refuse a run whose trajectory record would not fit a run folder (a clear error before
+    any work, instead of running out of memory at the end)."""
+    rows = round(scenario.simulation.t_final / scenario.output_dt) + 1
+    n = scenario.n_robots
+    if rows * n > MAX_RECORD_ROBOT_ROWS:
+        raise FormtrackError(
+            f"the trajectory would hold {rows} rows x {n} robots = {rows * n:.3g} robot-rows, "
+            f"more than a run folder takes ({MAX_RECORD_ROBOT_ROWS:.0e}); run with "
+            "--metrics-only, or raise simulation.output_dt"
+        )
+
+
+def run_scenario(
+    scenario: Scenario,
+    folder: Path | None = None,
+    *,
+    figures: bool = True,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Simulate ``scenario`` and write its run folder.
+
+    Parameters
+    ----------
+    scenario : a validated scenario
+    folder : where to write; default :func:`default_folder`
+    figures : also write ``figures/`` (workspace, errors, summary PNGs)
+    force : replace the run files of a non-empty existing folder
+    progress : callback with the simulated time, for a progress bar
+    """
+    folder = default_folder(scenario) if folder is None else folder
+    check_output_folder(folder, force)
+    check_record_size(scenario)
+    start = time.perf_counter()
+    traj = simulate(scenario, progress)
+    wall = time.perf_counter() - start
+    metrics = compute_metrics(traj)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        write_trajectory_csv(traj, staging / TRAJECTORY_FILE)
+        info = {
+            **metrics.to_dict(),
+            "scenario": scenario.name,
+            "law": traj.metadata.get("law"),
+            "engine": traj.metadata.get("engine"),
+            "solver": traj.metadata.get("solver"),
+            "wall_time_s": wall,
+        }
+        write_json(info, staging / METRICS_FILE)
+        (staging / SCENARIO_FILE).write_text(scenario.to_yaml(), encoding="utf-8")
+        if figures:
+            from formtrack.plotting.figures import save_run_figures
+
+            save_run_figures(traj, staging / FIGURES_DIR)
+        _move_into_place(staging, folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return RunResult(folder, scenario, traj, metrics, wall)
+
+
+def _move_into_place(staging: Path, folder: Path) -> None:
+    if not folder.exists() or (folder.is_dir() and not any(folder.iterdir())):
+        if folder.exists():
+            folder.rmdir()
+        staging.rename(folder)
+        return
+    for item in staging.iterdir():
+        target = folder / item.name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+        item.rename(target)
+
+
+@dataclass(frozen=True)
+class MetricsResult:
+    """What :func:`run_metrics` produced: ``metrics.json`` only, no trajectory."""
+
+    folder: Path
+    scenario: Scenario
+    metrics: Metrics
+    engine: str
+    wall_time: float
+
+
+def batch_metrics(result: BatchResult, b: int = 0) -> Metrics:
+    """Member ``b`` of a compiled batch run as :class:`~formtrack.metrics.Metrics`.
+
+    Fleets above the engine's per-robot limit get empty per-robot lists; the largest
+    amplitude is in ``extra["steady_state_amplitude_max"]`` either way.
+    """
+    amp = result.steady_state_amplitude
+    rms = result.rms_error
+    dt_ = result.delta_tilde
+    return Metrics(
+        e_tilde=float(result.e_tilde[b]),
+        delta_tilde=None if dt_ is None else float(dt_[b]),
+        final_error_norm=float(result.final_error_norm[b]),
+        steady_state_amplitude=[] if amp is None else [float(a) for a in amp[b]],
+        max_error_norm=float(result.max_error_norm[b]),
+        rms_error=[] if rms is None else [float(r) for r in rms[b]],
+        t_final=result.t_final,
+        n_robots=result.n_robots,
+        integration="trapezoid over every sample",
+        extra={
+            "min_inter_robot_distance": float(result.min_inter_robot_distance[b]),
+            "saturated_steps": int(result.saturated_steps[b]),
+            "dropped_frames": 0,
+            "steady_state_amplitude_max": float(result.steady_state_amplitude_max[b]),
+            "min_distance_every": int(result.metadata["min_distance_every"]),
+        },
+    )
+
+
+def scenario_metrics(
+    scenario: Scenario, progress: Callable[[float], None] | None = None
+) -> tuple[Metrics, str]:
+    """The metrics of ``scenario`` and the engine that ran it, storing no trajectory.
+
+    The compiled engine accumulates the metrics on the fly; the others simulate a trajectory
+    and reduce it with :func:`~formtrack.metrics.compute_metrics`.
+    """
+    engine = choose_engine(scenario)
+    if engine == "compiled":
+        from formtrack.sim.compiled.engine import simulate_scenarios
+
+        return batch_metrics(simulate_scenarios([scenario], progress=progress)), engine
+    metrics = compute_metrics(simulate(scenario, progress))
+    amp = metrics.steady_state_amplitude
+    extra = {**metrics.extra, "steady_state_amplitude_max": max(amp) if amp else 0.0}
+    return replace(metrics, extra=extra), engine
+
+
+def run_metrics(
+    scenario: Scenario,
+    folder: Path | None = None,
+    *,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> MetricsResult:
+    """Simulate ``scenario`` and write only ``metrics.json`` into ``folder`` (``--metrics-only``).
+
+    For very large fleets: with the compiled engine nothing of size (time x robots) is stored.
+    """
+    folder = default_folder(scenario) if folder is None else folder
+    check_output_folder(folder, force)
+    start = time.perf_counter()
+    metrics, engine = scenario_metrics(scenario, progress)
+    wall = time.perf_counter() - start
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        info = {
+            **metrics.to_dict(),
+            "scenario": scenario.name,
+            "law": scenario.build_law().label,
+            "engine": engine,
+            "wall_time_s": wall,
+        }
+        write_json(info, staging / METRICS_FILE)
+        _move_into_place(staging, folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return MetricsResult(folder, scenario, metrics, engine, wall)
