@@ -10,6 +10,7 @@ import pytest
 
 from formtrack._types import Trajectory
 from formtrack.closedloop import closed_loop
+from formtrack.errors import FormtrackError
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
 from formtrack.laws import Law, control
@@ -165,7 +166,7 @@ def test_continuous_engine_on_a_waypoint_path_satisfies_the_ode(chain5, z0):
     z = tr.outputs[1:]
     u = control(law, chain5, z, m, tr.extras["phi_m"][1:], np.nan_to_num(tr.extras["phi"][1:]))
     np.testing.assert_allclose(_d_dt(z, h), u[2:-2], atol=1e-7)
-    with pytest.raises(Exception, match="exact engine"):
+    with pytest.raises(FormtrackError, match="exact engine"):
         simulate_exact(chain5, path, law, z0, t)
 
 

@@ -1,7 +1,7 @@
 """Array aliases and the one result record, :class:`Trajectory`, that every engine returns.
 
-Conventions (see ``docs/conventions.md``): robots are rows, ``positions`` are ``(n, 2)``,
-unicycle ``poses`` are ``(n, 3)`` as ``[x, y, theta]``, time series put time first:
+Conventions (docs/api.md, "The trajectory record"): robots are rows, ``positions`` are
+``(n, 2)``, unicycle ``poses`` are ``(n, 3)`` as ``[x, y, theta]``, time series put time first:
 ``(T, n, ...)``. Robot ``i`` of the paper (1-based, ``R_n`` the leader) is row ``i - 1``.
 """
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from formtrack._types import Trajectory
+from formtrack.errors import FormtrackError
 from formtrack.geometry import wrap_angle
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.scenario import load_preset
@@ -109,15 +110,55 @@ def write_experiment_figures(results: list[ExperimentResult], folder: Path) -> N
         )
 
 
+@dataclass(frozen=True)
+class PlatformParameters:
+    """What Section 6's platform and path are, read from the experiment presets."""
+
+    l: float  # offset of alpha ahead of the axle (m)
+    r: float  # wheel radius (m)
+    axle: float  # distance between the wheels (m)
+    max_rim_speed: float  # wheel rim speed limit (m/s)
+    k: float
+    km: float
+    t_final: float  # s
+    radius: float  # of the circular marching path (m)
+    omega: float  # of the circular marching path (rad/s)
+
+
+def platform_parameters(number: int = 1) -> PlatformParameters:
+    """The parameters of experiment ``number``'s sampled preset (the report states them)."""
+    s = load_preset(f"paper-exp{number}-sampled")
+    robots, path = s.robots, s.path
+    if robots.model != "unicycle" or path.type != "circle" or robots.max_wheel_speed is None:
+        raise FormtrackError(
+            f"paper-exp{number}-sampled: expected unicycles with wheel limits on a circle"
+        )
+    return PlatformParameters(
+        l=robots.offset_distance,
+        r=robots.wheel_radius,
+        axle=robots.axle_length,
+        max_rim_speed=robots.max_wheel_speed * robots.wheel_radius,
+        k=s.control.k,
+        km=s.control.km,
+        t_final=s.simulation.t_final,
+        radius=path.radius,
+        omega=path.omega,
+    )
+
+
 def experiments_report(results: list[ExperimentResult]) -> str:
     """The report section: each claim of Section 6 beside what the simulation measured."""
+    p = platform_parameters(results[0].number if results else 1)
     lines = [
         "## Section 6: Experiments 1-4 on simulated Create robots",
         "",
         "Each experiment runs twice: in continuous time, and as the platform ran it: sampled every",
         "8 ms, positions measured on a 3 mm grid (two marks per robot, heading from the marks),",
-        "commands held between samples, wheel speeds limited to the Create's 500 mm/s and rounded",
-        "to whole mm/s. l = 0.15 m, r = 0.03 m, L = 0.25 m, k = km = 1, t_f = 40 s.",
+        "commands held between samples, wheel speeds limited to the Create's "
+        f"{p.max_rim_speed * 1000:.0f} mm/s and rounded",
+        f"to whole mm/s. l = {p.l:g} m, r = {p.r:g} m, L = {p.axle:g} m, "
+        + (f"k = km = {p.k:g}" if p.k == p.km else f"k = {p.k:g}, km = {p.km:g}")
+        + f", t_f = {p.t_final:g} s.",
         "",
         "| exp | law | e_tilde (sampled) | e_tilde (continuous) | final error (sampled) | steady |e_i| (sampled) | worst robot | alpha gap sampled vs continuous | settled v (m/s) | settled w (rad/s) | heading spread at t_f (rad) | saturated steps |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -131,10 +172,10 @@ def experiments_report(results: list[ExperimentResult]) -> str:
             f"R{r.worst_robot} | {r.alpha_gap:.2e} m | {', '.join(f'{x:.3f}' for x in v)} | "
             f"{', '.join(f'{x:.3f}' for x in w)} | {r.heading_spread:.3f} | {ms.extra['saturated_steps']} |"
         )
-    w_m = 2 * np.pi / 40
+    w_m = p.omega
     # alpha runs on a circle of radius R; the axle midpoint, l behind it along the tangent,
     # on one of radius sqrt(R^2 - l^2).
-    v_axle = w_m * np.sqrt(0.4**2 - 0.15**2)
+    v_axle = w_m * np.sqrt(p.radius**2 - p.l**2)
     lines += [
         "",
         "What the paper states, and what the simulation says:",

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from formtrack.analysis import prediction_table, simulated_quantities
+from formtrack.errors import FormtrackError
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.scenario import Scenario, load_preset
 from formtrack.sim import simulate, simulate_exact
@@ -155,6 +156,19 @@ def reproduce(folder: Path, progress: bool = True) -> Path:
     return folder / "report.md"
 
 
+def _delta_estimates(preset: str) -> tuple[float, float, float]:
+    """The two parts of gamma1's delta_tilde the report explains, from the preset's path:
+    the start-up kick |m(0)| / t_f and the steady state tau R w^2 / sqrt(1 + (tau w)^2)."""
+    s = load_preset(preset)
+    path, tau = s.path, s.control.tau
+    if path.type != "circle" or tau is None:
+        raise FormtrackError(f"{preset}: expected approximate velocities on a circle")
+    m0 = float(np.linalg.norm(s.build_path()(0.0)))
+    w, radius = path.omega, path.radius
+    steady = tau * radius * w**2 / np.sqrt(1 + (tau * w) ** 2)
+    return m0 / s.simulation.t_final, float(steady), tau
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.4f}"
 
@@ -197,6 +211,7 @@ def _report(cells: list[TableCell], figs: dict[str, Metrics], agreement: float) 
             f"| {c.tau:g} | {c.law} | {c.paper[0]:.2f} | **{c.zero.e_tilde:.4f}** | {c.measured.e_tilde:.4f} "
             f"| {c.paper[1]:.2f} | {_fmt(c.zero.delta_tilde)} | {_fmt(c.measured.delta_tilde)} |"
         )
+    kick, steady, tau = _delta_estimates(TABLE1_PRESETS[(0.5, "gamma1")])
     rounded = [(c, round(c.zero.e_tilde, 2) == c.paper[0]) for c in cells]
     truncated = [(c, np.floor(c.zero.e_tilde * 100) / 100 == c.paper[0]) for c in cells]
     lines += [
@@ -212,13 +227,19 @@ def _report(cells: list[TableCell], figs: dict[str, Metrics], agreement: float) 
         + ". Truncated instead, it matches "
         + ", ".join(f"{c.law} tau={c.tau:g}: {'yes' if ok else 'no'}" for c, ok in truncated)
         + ". Every zero-start value is within 0.01 of the paper's; the gamma2 values sit just",
-        "  above the printed ones (0.319 for 0.31, 0.256 for 0.25), so the paper either truncated",
+        "  above the printed ones ("
+        + ", ".join(
+            f"{c.zero.e_tilde:.3f} for {c.paper[0]:.2f}" for c in cells if c.law == "gamma2"
+        )
+        + "), so the paper either truncated",
         "  them or its integration differed slightly (a fixed step would blur the millisecond",
         "  transient of tau = 0.005). We report this rather than tune anything to it.",
         "* **delta matches the printed value only for gamma1 at tau = 0.005.** For gamma1 the",
         "  theory pins delta_tilde down: with empty filters, delta_(n+1)(0) = m(0)/tau - dm/dt(0)",
-        "  decays as e^(-t/tau), so the start-up kick contributes about |m(0)| / t_f = 0.125 for",
-        "  any tau, and the steady state adds tau R w^2 / sqrt(1 + (tau w)^2) (0.020 for tau = 0.5).",
+        "  decays as e^(-t/tau), so the start-up kick contributes about |m(0)| / t_f = "
+        f"{kick:.3f} for",
+        "  any tau, and the steady state adds tau R w^2 / sqrt(1 + (tau w)^2) "
+        f"({steady:.3f} for tau = {tau:g}).",
         f"  That gives {_fmt(cells[0].zero.delta_tilde)} for tau = 0.5 (printed 0.38) and "
         f"{_fmt(cells[2].zero.delta_tilde)} for tau = 0.005 (printed 0.12).",
         "  For gamma2 neither start reproduces the printed delta column. formtrack's delta is",
