@@ -85,7 +85,7 @@ def test_the_frame_checks_name_the_robot() -> None:
 )
 def test_the_test_bed_runs_on_a_cpu_the_loop_does_not_use(tmp_path: Path) -> None:
     pytest.importorskip("cv2")
-    from formtrack.runtime.emulation.testbed import split_cpus
+    from formtrack.runtime.process import split_cpus
     from formtrack.runtime.rig import emulated_rig
 
     before = os.sched_getaffinity(0)

@@ -51,10 +51,14 @@ def write_live_run(result: Any) -> dict[str, Any]:
     """Write a live run's ``trajectory.csv`` and ``metrics.json`` (the simulator's format plus
     ``timing`` and ``stop_reason``) into its folder; return the metrics.
 
+    Each file is written to a temporary name and renamed into place (a full disk leaves no
+    partial file; :class:`~formtrack.errors.OutputError` names it).
+
     Parameters
     ----------
     result : a :class:`formtrack.runtime.loop.LiveResult`
     """
+    from formtrack.files import atomic_output
     from formtrack.metrics import compute_metrics
     from formtrack.workflows.records import (
         METRICS_FILE,
@@ -69,7 +73,8 @@ def write_live_run(result: Any) -> dict[str, Any]:
         metrics = compute_metrics(traj).to_dict()
         metrics["dropped_frames"] = result.timing["dropped_frames"]
     if traj is not None:
-        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)
+        with atomic_output(result.folder / TRAJECTORY_FILE) as tmp:
+            write_trajectory_csv(traj, tmp)
     metrics |= {
         **result.metadata,
         "law": None if traj is None else traj.metadata.get("law"),
@@ -77,12 +82,31 @@ def write_live_run(result: Any) -> dict[str, Any]:
         "stop_reason": result.stop_reason,
         "timing": result.timing,
     }
-    write_json(metrics, result.folder / METRICS_FILE)
+    with atomic_output(result.folder / METRICS_FILE) as tmp:
+        write_json(metrics, tmp)
     return metrics
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
-    from formtrack.runtime.loop import StopRequest, run_live, stop_on_signals
+    from formtrack.runtime.process import StartInterrupted, StopRequest, stop_on_signals
+
+    # The stop signals are handled from the very start: one that arrives while the run is
+    # starting (pre-flight, the test bed, the ports) unwinds the start-up, which releases
+    # what it holds and leaves no half-made run folder; once the loop runs, it stops the
+    # robots first.
+    stop = StopRequest(starting=True)
+    with stop_on_signals(stop):
+        try:
+            return _live(args, stop)
+        except StartInterrupted as exc:
+            print(f"formtrack: {exc.reason} while starting; no robot moved", file=sys.stderr)
+            return 130
+
+
+def _live(args: argparse.Namespace, stop: Any) -> int:
+    from formtrack.errors import OutputError
+    from formtrack.files import atomic_write_text
+    from formtrack.runtime.loop import run_live
     from formtrack.runtime.rig import controller_config, emulated_rig, hardware_rig, loop_settings
     from formtrack.scenario import load_scenario
     from formtrack.workflows.preflight import preflight
@@ -96,17 +120,18 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if not args.force:
         report.raise_for_issues()
     folder = _new_folder(args.out, scenario.name or "run")
+    made = _FolderMade(folder)
     base = Path(args.scenario).resolve().parent if Path(args.scenario).is_file() else None
-    rig = (
-        emulated_rig(scenario, folder, extent=report.extent)
-        if args.emulate
-        else hardware_rig(scenario, base)
-    )
-    (folder / "scenario.yaml").write_text(scenario.to_yaml(), encoding="utf-8")
-    stop = StopRequest()
     meta = {"scenario": scenario.name, "mode": "emulated" if args.emulate else "hardware"}
     try:
-        with stop_on_signals(stop):
+        rig = (
+            emulated_rig(scenario, folder, extent=report.extent)
+            if args.emulate
+            else hardware_rig(scenario, base)
+        )
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(folder / "scenario.yaml", scenario.to_yaml())
             result = run_live(
                 controller_config(scenario),
                 rig.source,
@@ -117,14 +142,50 @@ def _cmd_live(args: argparse.Namespace) -> int:
                 truth=rig.truth if args.emulate else None,
                 metadata=meta,
             )
-    finally:
-        rig.close()
-    metrics = write_live_run(result)
+        finally:
+            rig.close()
+    except BaseException:
+        made.discard()  # the loop never took over: nothing worth keeping was written
+        raise
+    try:
+        metrics = write_live_run(result)
+    except OutputError:
+        if result.error is not None:
+            raise result.error from None  # the first failure (a full disk) says it best
+        raise
     if not args.quiet:
         print(_summary(metrics, folder))
     if result.error is not None:
         raise result.error
     return 130 if result.stop_reason.startswith(("interrupted", "terminated")) else 0
+
+
+class _FolderMade:
+    """What of a live run's folder this command made, to remove if the run never started.
+
+    Parameters
+    ----------
+    folder : the run folder (absent, or an empty folder: see ``_new_folder``)
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.existed = folder.is_dir()
+
+    def discard(self) -> None:
+        """Remove the folder (or, if it existed before, what was put into it)."""
+        import shutil
+
+        if not self.folder.is_dir():
+            return
+        if not self.existed:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            return
+        for child in self.folder.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child, ignore_errors=True)
+            else:
+                child.unlink(missing_ok=True)
 
 
 def _summary(metrics: dict[str, Any], folder: Path) -> str:
@@ -151,6 +212,7 @@ def _summary(metrics: dict[str, Any], folder: Path) -> str:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
+    from formtrack.files import check_writable
     from formtrack.runtime.recovery import recover_run
     from formtrack.workflows.records import METRICS_FILE
 
@@ -161,9 +223,20 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         raise FormtrackError(
             f"{folder}: already has {METRICS_FILE} (the run finished); --force rebuilds it"
         )
-    metrics = write_live_run(recover_run(folder))
+    check_writable(folder / METRICS_FILE, what="recover")
+    result = recover_run(folder)
+    metrics = write_live_run(result)
     if not args.quiet:
         print(_summary(metrics, folder))
+    skipped = result.metadata.get("recovered_skipped_lines") or {}
+    if skipped:
+        listed = ", ".join(f"{name} {count}" for name, count in skipped.items())
+        total = sum(skipped.values())
+        print(
+            f"formtrack: recover skipped {total} bad line{'s' if total > 1 else ''} "
+            f"({listed}) and kept the rest",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -20,6 +19,7 @@ from functools import cache
 import numpy as np
 
 from formtrack._types import FloatArray, IntArray
+from formtrack.runtime.clock import Clock, RealClock
 
 _SUM = np.add.reduce  # ufunc reductions: ndarray.min() and friends have Python wrappers
 _MIN = np.minimum.reduce
@@ -120,39 +120,47 @@ def _pairs(n: int) -> tuple[IntArray, IntArray]:
 
 class StallWatchdog:
     """A thread that calls ``on_stall(reason)`` once if :meth:`kick` is not called for
-    ``timeout`` seconds (real time; it sleeps, never spins).
+    ``timeout`` seconds (it sleeps, never spins).
 
     Until the second kick (the first frame read, processed, and the next one read) the limit
     is ``first_timeout``: a camera takes longer to deliver its first frame, and the loop's
-    first pass (first calls, caches) longer than any later one.
+    first pass (first calls, caches) longer than any later one. The decision is
+    :meth:`check`, a function of the clock's time (tests call it with a manual clock).
 
     Parameters
     ----------
     timeout : seconds without a kick that count as a stall
     on_stall : called from the watchdog's thread with the reason
     first_timeout : the limit before the second kick (default: ``timeout``)
+    clock : what ``now()`` the watchdog reads (default real monotonic time)
     """
 
     def __init__(
-        self, timeout: float, on_stall: Callable[[str], None], first_timeout: float | None = None
+        self,
+        timeout: float,
+        on_stall: Callable[[str], None],
+        first_timeout: float | None = None,
+        *,
+        clock: Clock | None = None,
     ) -> None:
         self.timeout = timeout
         self.first_timeout = max(timeout, timeout if first_timeout is None else first_timeout)
         self._kicks = 0
         self._on_stall = on_stall
-        self._last = time.monotonic()
+        self._clock: Clock = RealClock() if clock is None else clock
+        self._last = self._clock.now()
         self._done = threading.Event()
         self.fired: str | None = None
         self._thread = threading.Thread(target=self._run, name="stall-watchdog", daemon=True)
 
     def start(self) -> None:
         """Start watching (the first kick is now)."""
-        self._last = time.monotonic()
+        self._last = self._clock.now()
         self._thread.start()
 
     def kick(self) -> None:
         """The loop made progress."""
-        self._last = time.monotonic()
+        self._last = self._clock.now()
         self._kicks += 1
 
     def close(self) -> None:
@@ -161,20 +169,29 @@ class StallWatchdog:
         if self._thread.is_alive():
             self._thread.join(1.0)
 
+    def check(self) -> str | None:
+        """The stall reason if the loop has been quiet too long now (calls ``on_stall`` once
+        with it), else None."""
+        if self.fired is not None:
+            return self.fired
+        quiet = self._clock.now() - self._last
+        starting = self._kicks < 2
+        if quiet <= (self.first_timeout if starting else self.timeout):
+            return None
+        if starting:
+            self.fired = (
+                f"stall: the loop got no frame for {quiet:.3f} s while starting "
+                f"(live.safety.first_frame_timeout {self.first_timeout:g} s)"
+            )
+        else:
+            self.fired = (
+                f"stall: the loop got no frame for {quiet:.3f} s "
+                f"(live.safety.stall_timeout {self.timeout:g} s)"
+            )
+        self._on_stall(self.fired)
+        return self.fired
+
     def _run(self) -> None:
         while not self._done.wait(self.timeout / 4):
-            quiet = time.monotonic() - self._last
-            starting = self._kicks < 2
-            if quiet > (self.first_timeout if starting else self.timeout):
-                if starting:
-                    self.fired = (
-                        f"stall: the loop got no frame for {quiet:.3f} s while starting "
-                        f"(live.safety.first_frame_timeout {self.first_timeout:g} s)"
-                    )
-                else:
-                    self.fired = (
-                        f"stall: the loop got no frame for {quiet:.3f} s "
-                        f"(live.safety.stall_timeout {self.timeout:g} s)"
-                    )
-                self._on_stall(self.fired)
+            if self.check() is not None:
                 return

@@ -4,26 +4,25 @@ Frame-driven: the pose source paces the loop (a camera delivers frames at its ra
 sources sleep until clock deadlines; nothing busy-waits). Each frame runs the sampled
 engine's pipeline (:mod:`formtrack.runtime.controller`), the safety checks
 (:mod:`formtrack.runtime.guard`) and sends the wheel speeds; stage times, deadline misses and
-dropped frames are counted, and everything goes to the crash-safe log
-(:mod:`formtrack.runtime.runlog`) as it happens.
+dropped frames are counted (:mod:`formtrack.runtime.timing`), and everything goes to the
+crash-safe log (:mod:`formtrack.runtime.runlog`) as it happens. What the loop asks of its
+process (signals, real-time priority, garbage collection, CPUs) is in
+:mod:`formtrack.runtime.process`.
 
-However the run ends (its duration, Ctrl-C or SIGTERM, a safety stop, a lost link, an
-error), every robot is stopped first, then the log is closed. The result holds the run's
-:class:`~formtrack.Trajectory` (the simulator's record) and its ``timing``;
-:func:`formtrack.cli.live.write_live_run` turns them into ``trajectory.csv`` and
-``metrics.json`` (the runtime layer does not import the metrics and records modules).
+However the run ends (its duration, Ctrl-C or SIGTERM, a safety stop, a lost link, a command
+that is not finite, a log that cannot be written, an error), every robot is stopped first,
+then the reason is logged and the log is closed. The result holds the run's
+:class:`~formtrack.Trajectory` (the simulator's record, :mod:`formtrack.runtime.record`) and
+its ``timing``; :func:`formtrack.cli.live.write_live_run` turns them into ``trajectory.csv``
+and ``metrics.json`` (the runtime layer does not import the metrics and records modules).
 """
 
 from __future__ import annotations
 
-import gc
 import math
-import os
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,25 +30,35 @@ from typing import Any
 import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
-from formtrack.errors import FormtrackError, RobotLinkError, SafetyStop
-from formtrack.estimators import velocity_estimate_errors
+from formtrack.errors import FormtrackError, OutputError, RobotLinkError, SafetyStop
+from formtrack.runtime.clock import Clock
 from formtrack.runtime.controller import ControllerConfig, initial_state, step
 from formtrack.runtime.guard import SafetyLimits, StallWatchdog, check_frame
 from formtrack.runtime.interfaces import PoseSource, RobotLink
+from formtrack.runtime.process import (
+    StopRequest,
+    collect_in_slack,
+    garbage_collected_in_slack,
+    real_time_priority,
+    stop_on_signals,
+)
+from formtrack.runtime.record import Record, record_trajectory
 from formtrack.runtime.runlog import RunLog
-from formtrack.safety import min_distance
+from formtrack.runtime.timing import Deadlines, record_timing
+
+__all__ = [
+    "Deadlines",
+    "LiveResult",
+    "LoopSettings",
+    "Record",
+    "StopRequest",
+    "record_timing",
+    "record_trajectory",
+    "run_live",
+    "stop_on_signals",
+]
 
 _SUM = np.add.reduce  # a ufunc reduction: ndarray.sum() has a Python wrapper
-
-
-@dataclass(frozen=True)
-class Deadlines:
-    """Per-frame budgets (s): tracking, control (estimate, law, safety), sending, total."""
-
-    track: float = 0.002
-    control: float = 0.001
-    send: float = 0.002
-    total: float = 0.004
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,42 +84,6 @@ class LoopSettings:
     priority: int | None = None
 
 
-class StopRequest:
-    """The first reason given to stop the run (thread- and signal-safe)."""
-
-    def __init__(self) -> None:
-        self.reason: str | None = None
-        self._lock = threading.Lock()
-
-    def requested(self) -> bool:
-        """True once a reason was given."""
-        return self.reason is not None
-
-    def set(self, reason: str) -> None:
-        """Ask the loop to stop; later reasons do not replace the first."""
-        with self._lock:
-            if self.reason is None:
-                self.reason = reason
-
-
-@contextmanager
-def stop_on_signals(stop: StopRequest) -> Iterator[None]:
-    """While inside, SIGINT (Ctrl-C) and SIGTERM ask the loop to stop (main thread only)."""
-    names = {signal.SIGINT: "interrupted (SIGINT)", signal.SIGTERM: "terminated (SIGTERM)"}
-    old = {s: signal.getsignal(s) for s in names}
-
-    def handler(signum: int, _frame: Any) -> None:
-        stop.set(names[signal.Signals(signum)])
-
-    for s in names:
-        signal.signal(s, handler)
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 @dataclass(frozen=True, eq=False)
 class LiveResult:
     """What a live run produced.
@@ -133,23 +106,6 @@ class LiveResult:
     metadata: dict[str, Any] = field(default_factory=dict)
 
 
-@dataclass
-class Record:
-    """What the loop keeps of every controlled frame, for the run's :class:`Trajectory`."""
-
-    t: list[float] = field(default_factory=list)
-    poses: list[FloatArray] = field(default_factory=list)
-    seen: list[FloatArray] = field(default_factory=list)
-    command: list[FloatArray] = field(default_factory=list)
-    phi: list[FloatArray] = field(default_factory=list)
-    phi_m: list[FloatArray] = field(default_factory=list)
-    latency: list[float] = field(default_factory=list)
-    stages: list[FloatArray] = field(default_factory=list)
-    saturated: int = 0
-    misses: int = 0
-    frames: int = 0
-
-
 def run_live(
     config: ControllerConfig,
     source: PoseSource,
@@ -161,6 +117,7 @@ def run_live(
     truth: Callable[[float], FloatArray] | None = None,
     metadata: dict[str, Any] | None = None,
     on_frame: Callable[[int, float], None] | None = None,
+    watch_clock: Clock | None = None,
 ) -> LiveResult:
     """Run the loop until its duration, a stop request or a failure; always stop the robots.
 
@@ -175,12 +132,21 @@ def run_live(
     truth : for emulated runs, the robots' true poses at a clock time (logged in ``truth.csv``)
     metadata : facts to keep in ``metrics.json`` and the record (scenario name, mode)
     on_frame : called with (frame number, run time) after each frame
+    watch_clock : the stall watchdog's clock (default real monotonic time)
 
     Returns
     -------
     LiveResult
+
+    Raises
+    ------
+    StartInterrupted
+        A stop signal arrived before the loop took over (nothing was logged, no robot moved).
+    OutputError
+        The log cannot be created in ``folder`` (no robot moved).
     """
     stop = StopRequest() if stop is None else stop
+    stop.running()
     n = config.formation.n
     log = RunLog(folder, n, settings.flush_interval, truth=truth is not None)
     meta = dict(metadata or {})
@@ -194,26 +160,23 @@ def run_live(
             log.event("stop_failed", error=str(exc))
 
     limits = settings.limits
-    watchdog = StallWatchdog(limits.stall_timeout, halt, limits.first_frame_timeout)
+    watchdog = StallWatchdog(
+        limits.stall_timeout, halt, limits.first_frame_timeout, clock=watch_clock
+    )
     rec = Record()
     error: FormtrackError | None = None
     try:
         watchdog.start()
-        with real_time_priority(settings.priority), garbage_collected_in_slack():
+        # np.errstate: a command that is not finite is refused (a stop), not warned about.
+        with (
+            real_time_priority(settings.priority),
+            garbage_collected_in_slack(),
+            np.errstate(all="ignore"),
+        ):
             _loop(config, source, link, settings, stop, watchdog, log, rec, truth, on_frame)
-    except SafetyStop as exc:
-        stop.set(str(exc))
-        error = exc
-    except RobotLinkError as exc:
-        stop.set(f"link: {exc}")
-        error = exc
-    except EOFError as exc:
-        stop.set(f"end of the recording ({exc})")
-    except KeyboardInterrupt:
-        stop.set("interrupted (SIGINT)")
-    except FormtrackError as exc:
-        stop.set(f"error: {exc}")
-        error = exc
+    except BaseException as exc:  # every way out of the loop is a stop with a reason
+        reason, error = _stop_reason(exc, rec, log)
+        stop.set(reason)
     finally:
         watchdog.close()
         try:
@@ -227,70 +190,64 @@ def run_live(
     timing = record_timing(rec, int(source.info.dropped), reason)
     log.event("stop", rec.t[-1] if rec.t else None, reason=reason, frames=rec.frames)
     log.close()
+    if error is None and log.error is not None:  # the log failed where the loop did not see it
+        error = log.error
     return LiveResult(folder, traj, timing, reason, error, meta)
 
 
-@contextmanager
-def real_time_priority(priority: int | None) -> Iterator[None]:
-    """While inside, the calling thread runs under ``SCHED_FIFO`` at ``priority`` (None: as
-    it is): other programs then wait while the loop works, instead of the loop waiting for
-    them. The loop never spins (it blocks on the camera), so it cannot starve the machine.
+def _stop_reason(exc: BaseException, rec: Record, log: RunLog) -> tuple[str, FormtrackError | None]:
+    """The stop reason an exception out of the loop gives, and the error to report.
 
-    Raises
-    ------
-    FormtrackError
-        When the system does not allow it (not Linux, or no permission).
+    An unexpected exception (a bug) still ends the run as a stop: robots stopped, the reason
+    and the traceback logged in ``events.jsonl``, metrics written, one line for the user.
     """
-    if priority is None:
-        yield
-        return
-    if not hasattr(os, "sched_setscheduler"):
-        raise FormtrackError("real-time priority needs Linux (os.sched_setscheduler)")
-    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except PermissionError:
-        raise FormtrackError(
-            f"real-time priority {priority} not permitted: run as root, give python "
-            "CAP_SYS_NICE, or allow it with an rtprio limit (ulimit -r)"
-        ) from None
-    except OSError as exc:
-        raise FormtrackError(f"real-time priority {priority}: {exc.strerror}") from None
-    try:
-        yield
-    finally:
-        os.sched_setscheduler(0, policy, param)
+    if isinstance(exc, SafetyStop):
+        return str(exc), exc
+    if isinstance(exc, RobotLinkError):
+        return f"link: {exc}", exc
+    if isinstance(exc, EOFError):
+        return f"end of the recording ({exc})", None
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (SIGINT)", None
+    if isinstance(exc, OutputError):  # the log cannot be written (a full disk)
+        at = f" after t = {rec.t[-1]:.3f} s" if rec.t else ""
+        return f"output: {exc}", OutputError(f"{exc}; every robot was stopped{at}")
+    if isinstance(exc, FormtrackError):
+        return f"error: {exc}", exc
+    if not isinstance(exc, Exception):
+        raise exc  # SystemExit and the like: not the loop's to handle
+    t = f"t = {rec.t[-1]:.3f} s" if rec.t else "the first frame"
+    what = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    log.event("crash", rec.t[-1] if rec.t else None, error=what, traceback=traceback.format_exc())
+    reason = f"internal error after {t}: {what}"
+    return reason, FormtrackError(
+        f"the live loop stopped on an {reason}; every robot was stopped (traceback in events.jsonl)"
+    )
 
 
-@contextmanager
-def garbage_collected_in_slack() -> Iterator[None]:
-    """While inside, the garbage collector runs only when :func:`collect_in_slack` says so.
+def not_finite_reason(config: ControllerConfig, t: float, wheels: FloatArray) -> str:
+    """Why the commands of the frame at ``t`` (s) are not finite, for the stop reason.
 
-    CPython's collector runs whenever enough objects were allocated, in the middle of
-    whatever is running: a full collection of this process (numpy, scipy, pydantic loaded)
-    takes about 10 ms, ten times the loop's latency budget. So everything alive at the start
-    is frozen (:func:`gc.freeze`: never scanned again), automatic collection is off, and the
-    loop collects after the frame's commands went out. Restored on the way out.
+    Parameters
+    ----------
+    config : the controller
+    t : run time of the frame (s)
+    wheels : (n, 2) the wheel speeds computed (rad/s), some not finite
     """
-    enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
-        if enabled:
-            gc.enable()
-
-
-def collect_in_slack() -> None:
-    """Collect the generations CPython's thresholds say are due (the same schedule as the
-    automatic collector), now rather than inside the next frame."""
-    t0, t1, t2 = gc.get_threshold()
-    c0, c1, c2 = gc.get_count()
-    if c0 >= t0:
-        gc.collect(2 if c1 >= t1 and c2 >= t2 else 1 if c1 >= t1 else 0)
+    robot = int(np.flatnonzero(~np.isfinite(wheels).all(axis=1))[0]) + 1
+    with np.errstate(all="ignore"):
+        m, dm, _ = config.path.jet(np.array([t]))
+    where = f"robot {robot}'s wheel speeds at t = {t:.3f} s are not finite"
+    if not (np.isfinite(m).all() and np.isfinite(dm).all()):
+        x, y = (float(v) for v in np.asarray(m).reshape(-1)[:2])
+        return (
+            f"non-finite command: {where}: the desired path is not finite there "
+            f"(m = ({x:g}, {y:g})); every robot was stopped"
+        )
+    return (
+        f"non-finite command: {where}: the controller diverged (gains too high for the "
+        f"frame period {config.period:g} s?); every robot was stopped"
+    )
 
 
 def _loop(
@@ -348,6 +305,8 @@ def _loop(
             state = initial_state(config, t, first)
             last_seen[:] = t
         state, out = step(config, state, t, poses)
+        if not math.isfinite(_SUM(out.wheels, axis=None)):
+            raise SafetyStop(not_finite_reason(config, t, out.wheels))
         reason = check_frame(settings.limits, t, poses, last_seen, config.model.l)
         if reason is not None:
             raise SafetyStop(reason)
@@ -359,12 +318,7 @@ def _loop(
         latency = (c2 - info.ready_ns) * 1e-9
         control_s, send_s = (c1 - c0) * 1e-9, (c2 - c1) * 1e-9
         stages = np.array([info.capture_s, info.track_s, control_s, send_s])
-        miss = (
-            info.track_s > dl.track
-            or control_s > dl.control
-            or send_s > dl.send
-            or latency > dl.total
-        )
+        miss = dl.missed(info.track_s, control_s, send_s, latency)
         rec.t.append(t)
         rec.poses.append(state.poses.copy())
         rec.seen.append(seen)
@@ -389,71 +343,3 @@ def _loop(
         k += 1
         if t >= settings.duration - 1e-9:
             stop.set("completed")
-
-
-def record_trajectory(
-    config: ControllerConfig, rec: Record, meta: dict[str, Any]
-) -> Trajectory | None:
-    """The run's :class:`Trajectory` (the simulator's record), or None without a frame."""
-    if not rec.t:
-        return None
-    t = np.array(rec.t)
-    m, dm, _ = config.path.jet(t)
-    states = np.stack(rec.poses)
-    outputs = config.model.outputs(states)
-    commands = np.stack(rec.command)
-    deltas = None
-    law, formation = config.law, config.formation
-    if law.approximate:
-        est = law.estimated_robots(formation)
-        deltas = velocity_estimate_errors(
-            formation, np.stack(rec.phi), np.stack(rec.phi_m), dm, est
-        )
-    closest = min(min_distance(p[:, :2]) for p in states)
-    return Trajectory(
-        t=t,
-        reference=m,
-        reference_velocity=dm,
-        states=states,
-        outputs=outputs,
-        commands=commands,
-        errors=formation.errors(outputs, m),
-        deltas=deltas,
-        extras={
-            "wheels": config.model.wheels(commands),
-            "seen": np.stack(rec.seen).astype(np.float64),
-            "phi": np.stack(rec.phi),
-        },
-        metadata={
-            **meta,
-            "engine": "live",
-            "law": law.label,
-            "dt": config.period,
-            "min_inter_robot_distance": closest,
-            "saturated_steps": rec.saturated,
-        },
-    )
-
-
-def record_timing(rec: Record, dropped: int, reason: str) -> dict[str, Any]:
-    """The run's ``timing``: frames, latency and stage percentiles (ms), deadline misses,
-    ``dropped`` frames and the stop reason."""
-    lat = np.array(rec.latency) * 1e3
-    stages = np.stack(rec.stages) * 1e3 if rec.stages else np.zeros((0, 4))
-
-    def q(x: FloatArray, p: float) -> float | None:
-        return float(np.quantile(x, p)) if x.size else None
-
-    timing: dict[str, Any] = {
-        "frames": rec.frames,
-        "latency_ms_p50": q(lat, 0.5),
-        "latency_ms_p99": q(lat, 0.99),
-        "latency_ms_max": float(lat.max()) if lat.size else None,
-        "deadline_misses": rec.misses,
-        "dropped_frames": dropped,
-        "stop_reason": reason,
-    }
-    for j, name in enumerate(("capture", "track", "control", "send")):
-        timing[f"{name}_ms_p50"] = q(stages[:, j], 0.5)
-        timing[f"{name}_ms_p99"] = q(stages[:, j], 0.99)
-    return timing

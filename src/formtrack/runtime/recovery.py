@@ -6,9 +6,14 @@ no ``trajectory.csv`` or ``metrics.json``. :func:`recover_run` rebuilds the
 :class:`~formtrack.runtime.loop.LiveResult` from them, and ``formtrack recover DIR`` writes
 the two files as the run would have:
 
-* the frames kept are those every log has a complete line for (the files are flushed
-  independently, so each may have lost a different last fraction of a second; a line cut by
-  the kill is dropped);
+* the log ends where the first of ``poses.csv``, ``commands.csv`` and ``frames.csv`` ends (the
+  files are flushed independently, so each may have lost a different last fraction of a
+  second; a line cut by the kill is dropped);
+* a bad line anywhere (not numbers, the wrong number of fields, a time that does not
+  increase; in ``events.jsonl``, a line that is not a JSON object) is skipped and counted in
+  ``recovered_skipped_lines``, and the rest is kept: a frame without its ``poses.csv`` line is
+  left out of the replay, one without its ``commands.csv`` line takes the replayed command,
+  one without its ``frames.csv`` line has no timing;
 * the measured poses (``poses.csv``) are replayed through the run's own controller
   (:mod:`formtrack.runtime.controller`, from ``scenario.yaml``), from the frame where every
   robot had been seen, as the loop did: that restores the held poses of unseen robots and
@@ -24,6 +29,7 @@ the two files as the run would have:
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,42 +37,98 @@ import numpy as np
 
 from formtrack._types import FloatArray
 from formtrack.errors import FormtrackError
+from formtrack.files import os_error_line
 from formtrack.runtime.controller import initial_state, step
-from formtrack.runtime.loop import LiveResult, Record, record_timing, record_trajectory
+from formtrack.runtime.lines import Table, read_table
+from formtrack.runtime.loop import LiveResult
+from formtrack.runtime.record import Record, record_trajectory
 from formtrack.runtime.rig import controller_config
+from formtrack.runtime.timing import record_timing
 from formtrack.scenario import load_scenario
 
 #: Columns of ``frames.csv`` (:data:`formtrack.runtime.runlog.FRAME_COLUMNS`) used here.
-_LATENCY, _MISS, _DROPPED = 8, 9, 10
+_T, _LATENCY, _MISS, _DROPPED = 1, 8, 9, 10
 _STAGES = slice(4, 8)
+_FRAME_COLUMNS = 11
 
 
-def _table(path: Path, columns: int) -> FloatArray:
-    """The complete data lines of a CSV log file as a ``(rows, columns)`` array."""
+def _read(path: Path) -> str:
+    """The text of a log file (one-line errors; undecodable bytes become bad lines)."""
     if not path.is_file():
         raise FormtrackError(f"{path}: missing; not the folder of a live run")
-    text = path.read_text(encoding="utf-8")
-    lines = text.split("\n")[1:]
-    if not text.endswith("\n"):
-        lines = lines[:-1]  # the line the run was writing when it died
-    rows = [line for line in lines if line and line.count(",") == columns - 1]
-    if not rows:
-        return np.zeros((0, columns))
     try:
-        return np.loadtxt(rows, delimiter=",", ndmin=2)
-    except ValueError:
-        raise FormtrackError(f"{path}: not a log written by formtrack live") from None
+        return path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise FormtrackError(os_error_line(path, exc)) from None
 
 
-def _events(path: Path) -> list[dict[str, Any]]:
-    events = []
-    if path.is_file():
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                events.append(json.loads(line))
-            except json.JSONDecodeError:
-                break  # cut by the kill
-    return events
+def _table(path: Path, columns: int, time_column: int = 0) -> Table:
+    """The good rows of a CSV log file (see :func:`formtrack.runtime.lines.read_table`)."""
+    text = _read(path)
+    header = text.split("\n", 1)[0]
+    if header.count(",") != columns - 1:
+        raise FormtrackError(
+            f"{path}: the header has {header.count(',') + 1} columns, expected {columns}; "
+            "not a log written by formtrack live for this scenario"
+        )
+    return read_table(text, columns, time_column)
+
+
+def events_of(text: str) -> tuple[list[dict[str, Any]], int]:
+    """The events of an ``events.jsonl`` text, and how many lines were not JSON objects
+    (a last line without its newline, cut by the kill, is not counted)."""
+    lines = text.split("\n")
+    last = lines.pop()  # "" after the final newline, else the cut line
+    events: list[dict[str, Any]] = []
+    bad = 0
+    for line in lines:
+        try:
+            event = json.loads(line)
+        except ValueError:  # JSONDecodeError, and numbers too large to be read
+            event = None
+        if isinstance(event, dict):
+            events.append(event)
+        else:
+            bad += 1
+    if last:
+        try:
+            event = json.loads(last)
+        except ValueError:
+            event = None
+        if isinstance(event, dict):
+            events.append(event)
+    return events, bad
+
+
+@dataclass
+class _Logs:
+    """The run's logs, indexed by frame time (the six decimals every log writes)."""
+
+    poses: FloatArray
+    commands: dict[float, FloatArray]
+    timing: dict[float, FloatArray]
+    end: float
+    dropped: int
+    skipped: dict[str, int] = field(default_factory=dict)
+
+
+def _logs(folder: Path, n: int) -> _Logs:
+    tables = {
+        "poses.csv": _table(folder / "poses.csv", 1 + 4 * n),
+        "commands.csv": _table(folder / "commands.csv", 1 + 4 * n),
+        "frames.csv": _table(folder / "frames.csv", _FRAME_COLUMNS, _T),
+    }
+    poses, sent, frames = (tables[k].rows for k in tables)
+    ends = [float(rows[-1, col]) for rows, col in ((poses, 0), (sent, 0), (frames, _T))]
+    ends = [e for e in ends if e == e] if poses.size and sent.size and frames.size else []
+    return _Logs(
+        poses=poses,
+        commands={float(row[0]): row[1:].reshape(n, 4)[:, :2] for row in sent},
+        timing={float(row[_T]): row for row in frames},
+        end=min(ends) if ends else -np.inf,
+        dropped=int(frames[-1, _DROPPED]) if frames.shape[0] else 0,
+        skipped={k: t.skipped for k, t in tables.items() if t.skipped},
+    )
 
 
 def recover_run(folder: Path) -> LiveResult:
@@ -80,54 +142,19 @@ def recover_run(folder: Path) -> LiveResult:
     Returns
     -------
     LiveResult
-        ``metadata`` adds ``recovered`` (True) and ``recovered_command_mismatch`` (m/s,
-        rad/s).
+        ``metadata`` adds ``recovered`` (True), ``recovered_command_mismatch`` (m/s,
+        rad/s) and ``recovered_skipped_lines`` (bad lines skipped, per file; empty if none).
     """
     if not (folder / "scenario.yaml").is_file():
         raise FormtrackError(f"{folder}: no scenario.yaml; not the folder of a live run")
     config = controller_config(load_scenario(folder / "scenario.yaml"))
     n = config.formation.n
-    logged = _table(folder / "poses.csv", 1 + 4 * n)
-    sent = _table(folder / "commands.csv", 1 + 4 * n)
-    frames = _table(folder / "frames.csv", 11)
-    events = _events(folder / "events.jsonl")
-    # Frames are matched by their time, written with the same six decimals everywhere.
-    commands = {float(row[0]): row[1:].reshape(n, 4)[:, :2] for row in sent}
-    timing = {float(row[1]): row for row in frames}
-    rec = Record()
-    first = np.full((n, 3), np.nan)
-    state = None
-    mismatch = 0.0
-    for row in logged:
-        t = float(row[0])
-        if t not in commands or t not in timing:
-            if state is None:  # still waiting for every robot to be seen once
-                table = row[1:].reshape(n, 4)
-                seen = table[:, 3] > 0.5
-                first[seen] = table[seen, :3]
-                continue
-            break  # a log ends here
-        table = row[1:].reshape(n, 4)
-        poses = np.where(table[:, 3:4] > 0.5, table[:, :3], np.nan)
-        seen = ~np.isnan(poses[:, 0])
-        if state is None:
-            first[seen] = poses[seen]
-            state = initial_state(config, t, first)
-        state, out = step(config, state, t, poses)
-        command = commands[t]
-        mismatch = max(mismatch, float(np.abs(command - out.command).max()))
-        f = timing[t]
-        rec.t.append(t)
-        rec.poses.append(state.poses.copy())
-        rec.seen.append(seen)
-        rec.command.append(command)
-        rec.phi.append(out.phi)
-        rec.phi_m.append(out.phi_m)
-        rec.latency.append(float(f[_LATENCY]) / 1e3)
-        rec.stages.append(f[_STAGES] / 1e3)
-        rec.saturated += int(out.saturated.any())
-        rec.misses += int(f[_MISS])
-        rec.frames += 1
+    logs = _logs(folder, n)
+    events_path = folder / "events.jsonl"
+    events, bad_events = events_of(_read(events_path)) if events_path.is_file() else ([], 0)
+    if bad_events:
+        logs.skipped["events.jsonl"] = bad_events
+    rec, mismatch = _replay(config, logs)
     if not rec.t:
         raise FormtrackError(f"{folder}: the log holds no controlled frame; nothing to recover")
     start = next((e for e in events if e.get("event") == "start"), {})
@@ -139,13 +166,59 @@ def recover_run(folder: Path) -> LiveResult:
     )
     skip = {"event", "t", "wall_time", "n_robots", "law", "duration"}
     meta: dict[str, Any] = {k: v for k, v in start.items() if k not in skip}
-    meta |= {"recovered": True, "recovered_command_mismatch": mismatch}
-    dropped = int(frames[-1, _DROPPED]) if frames.shape[0] else 0
+    meta |= {
+        "recovered": True,
+        "recovered_command_mismatch": mismatch,
+        "recovered_skipped_lines": logs.skipped,
+    }
     return LiveResult(
         folder,
         record_trajectory(config, rec, meta),
-        record_timing(rec, dropped, reason),
+        record_timing(rec, logs.dropped, reason),
         reason,
         None,
         meta,
     )
+
+
+def _replay(config: Any, logs: _Logs) -> tuple[Record, float]:
+    """Replay the logged poses through the run's controller, as the loop did; return the
+    record and the largest difference between the logged and the replayed commands."""
+    n = config.formation.n
+    rec = Record()
+    first = np.full((n, 3), np.nan)
+    state = None
+    mismatch = 0.0
+    for row in logs.poses:
+        t = float(row[0])
+        if t > logs.end:
+            break  # a log ends here
+        table = row[1:].reshape(n, 4)
+        if state is None and t not in logs.commands:  # still waiting for every robot
+            seen = table[:, 3] > 0.5
+            first[seen] = table[seen, :3]
+            continue
+        poses = np.where(table[:, 3:4] > 0.5, table[:, :3], np.nan)
+        seen = ~np.isnan(poses[:, 0])
+        if state is None:
+            first[seen] = poses[seen]
+            state = initial_state(config, t, first)
+        state, out = step(config, state, t, poses)
+        command = logs.commands.get(t)
+        if command is None:  # its commands.csv line was bad: what the controller computes
+            command = out.command
+        mismatch = max(mismatch, float(np.abs(command - out.command).max()))
+        rec.t.append(t)
+        rec.poses.append(state.poses.copy())
+        rec.seen.append(seen)
+        rec.command.append(command)
+        rec.phi.append(out.phi)
+        rec.phi_m.append(out.phi_m)
+        rec.saturated += int(out.saturated.any())
+        rec.frames += 1
+        f = logs.timing.get(t)
+        if f is not None:  # its frames.csv line was bad: no timing for this frame
+            rec.latency.append(float(f[_LATENCY]) / 1e3)
+            rec.stages.append(f[_STAGES] / 1e3)
+            rec.misses += int(f[_MISS])
+    return rec, mismatch

@@ -11,10 +11,16 @@ robots numbered from 1 as in ``trajectory.csv``):
 * ``detections.csv``: ``t, u, v, x, y, diameter`` (every mark measured: pixels, m);
 * ``events.jsonl``: one JSON object a line (start, stop, warnings), flushed at once;
 * ``truth.csv`` (emulated runs): the emulated robots' true ``x{i}, y{i}, theta{i}``.
+
+A file that cannot be written (a full disk) raises :class:`~formtrack.errors.OutputError`
+from the frame's write, in the loop, which then stops every robot; events never raise (the
+watchdog's thread and the stop path write them), and :attr:`RunLog.error` keeps the first
+failure of any file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -23,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from formtrack._types import FloatArray
+from formtrack.errors import OutputError
+from formtrack.files import os_error_line
 from formtrack.runtime.lines import LineWriter
 
 FRAME_COLUMNS = "k,t,index,seen,capture_ms,track_ms,control_ms,send_ms,latency_ms,miss,dropped"
@@ -49,7 +57,10 @@ class RunLog:
     """
 
     def __init__(self, folder: Path, n: int, flush_interval: float = 0.2, truth: bool = False):
-        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"live log {os_error_line(folder, exc)}") from None
         self.folder, self.n = folder, n
         iv = flush_interval
         robots = range(1, n + 1)
@@ -71,9 +82,15 @@ class RunLog:
         )
 
     def event(self, kind: str, t: float | None = None, **data: Any) -> None:
-        """Append an event (flushed at once)."""
+        """Append an event (flushed at once; never raises, see :attr:`error`)."""
         record = {"event": kind, "t": t, "wall_time": time.time(), **data}
-        self.events.write(json.dumps(record, default=str))
+        with contextlib.suppress(OutputError):  # kept in self.events.error
+            self.events.write(json.dumps(record, default=str))
+
+    @property
+    def error(self) -> OutputError | None:
+        """The first write failure of any of the files, or None."""
+        return next((w.error for w in self._writers() if w.error is not None), None)
 
     def frame(
         self,

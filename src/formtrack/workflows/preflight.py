@@ -77,6 +77,12 @@ def preflight(scenario: Scenario, duration: float | None = None) -> PreflightRep
     issues: list[str] = []
     t = traj.t
     rear, alpha = traj.states[..., :2], traj.outputs
+    finite = np.isfinite(traj.states).all(axis=(1, 2)) & np.isfinite(traj.outputs).all(axis=(1, 2))
+    if not finite.all():  # the live loop would stop there (its commands are not finite)
+        k = int(np.argmin(finite))
+        path_ok = np.isfinite(traj.reference[k]).all()
+        cause = "the controller diverges" if path_ok else "the desired path is not finite"
+        issues.append(f"predicted non-finite run from t = {t[k]:.2f} s: {cause}")
     closest = float(traj.metadata.get("min_inter_robot_distance", np.inf))
     limit = live.safety.min_distance
     if closest < limit:
@@ -112,5 +118,6 @@ def preflight(scenario: Scenario, duration: float | None = None) -> PreflightRep
             f"saturation_allowed_s {allowed:g} s): lower the gains or start closer to the formation"
         )
     pts = np.concatenate([rear.reshape(-1, 2), alpha.reshape(-1, 2)])
-    extent = np.array([pts.min(axis=0), pts.max(axis=0)])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    extent = np.array([pts.min(axis=0), pts.max(axis=0)]) if pts.size else np.zeros((2, 2))
     return PreflightReport(traj, issues, closest, saturated_s, extent)

@@ -19,6 +19,7 @@ robot keeps its last wheel speeds (the OI has no link watchdog).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import pty
@@ -28,6 +29,7 @@ import threading
 import tty
 from pathlib import Path
 
+from formtrack.errors import OutputError
 from formtrack.runtime.clock import Clock
 from formtrack.runtime.emulation.world import World
 from formtrack.runtime.lines import LineWriter
@@ -217,7 +219,8 @@ class EmulatedCreate:
         self, opcode: str, name: str, values: str, note: str, now: float | None = None
     ) -> None:
         t = (self._clock.now() if now is None else now) - self._origin
-        self._log.write(f"{t:.6f},{self.robot + 1},{opcode},{name},{values},{note}")
+        with contextlib.suppress(OutputError):  # a full disk: the loop reports its own log
+            self._log.write(f"{t:.6f},{self.robot + 1},{opcode},{name},{values},{note}")
 
 
 class EmulatedFleet:

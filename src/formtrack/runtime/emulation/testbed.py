@@ -21,46 +21,46 @@ them in a child process (:class:`Testbed`):
   otherwise run on the loop's CPU (Linux places a woken thread near its waker) and hold the
   loop up in the middle of sending, which a lab's robots, on radios of their own, never do.
 
-The child renders nothing until the loop's first read (so fault times count from the run's
-first frame, as in one process), ignores Ctrl-C (the loop stops the robots first), and exits
-when told to or when the loop's process is gone (its pipe breaks).
+The child (``python -m formtrack.runtime.emulation.testbed_child``) renders nothing until the
+loop's first read (so fault times count from the run's first frame, as in one process),
+ignores Ctrl-C and SIGTERM (the loop stops the robots first, then tells it to exit), and
+exits when told to or when the loop's process is gone (its pipe breaks).
+
+The frame ring has no name while anyone uses it: it is a ``memfd`` (or a ``/dev/shm`` file
+unlinked at once, where there is no ``memfd_create``) handed to the child as a descriptor, so
+no exit, however abrupt (SIGKILL included), can leave a ``/dev/shm/formtrack-frames-*``
+segment behind.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import mmap
 import os
 import pickle
-import signal
 import struct
 import subprocess
 import sys
 import tempfile
-import threading
 import time
-import traceback
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from formtrack._types import BoolArray, FloatArray
+from formtrack._types import FloatArray
 from formtrack.errors import FormtrackError
-from formtrack.runtime.clock import RealClock
-from formtrack.runtime.emulation.emulator import UPDATE_PERIOD, EmulatedFleet
-from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
-from formtrack.runtime.emulation.world import World
+from formtrack.runtime.emulation.emulator import UPDATE_PERIOD
+from formtrack.runtime.emulation.synthetic import CameraGeometry
 from formtrack.runtime.interfaces import Frame
+from formtrack.runtime.process import PinnedThread, split_cpus
 
 #: Frames the ring holds: the child rewrites a slot SLOTS frames after filling it.
 SLOTS = 8
-_HEADER = 2  # float64s before the truth: frame index, frame time
-_ANNOUNCE = struct.Struct("<qq")  # frame index, slot
+HEADER = 2  # float64s before the truth: frame index, frame time
+ANNOUNCE = struct.Struct("<qq")  # frame index, slot
 _START_TIMEOUT = 30.0
 
 
@@ -109,11 +109,11 @@ class TestbedSpec:
         return int(self.poses.shape[0])
 
 
-class _Ring:
+class Ring:
     """The shared frame slots: ``header (SLOTS, 2 + 3 n)`` float64 and ``images (SLOTS, h, w)``."""
 
     def __init__(self, buffer: mmap.mmap, n: int, shape: tuple[int, int]) -> None:
-        width = _HEADER + 3 * n
+        width = HEADER + 3 * n
         head_bytes = SLOTS * width * 8
         self.header = np.frombuffer(buffer, np.float64, SLOTS * width).reshape(SLOTS, width)
         self.images = np.frombuffer(buffer, np.uint8, SLOTS * shape[0] * shape[1], head_bytes)
@@ -121,22 +121,26 @@ class _Ring:
 
     @staticmethod
     def size(n: int, shape: tuple[int, int]) -> int:
-        return SLOTS * ((_HEADER + 3 * n) * 8 + shape[0] * shape[1])
+        return SLOTS * ((HEADER + 3 * n) * 8 + shape[0] * shape[1])
 
 
 def _shm_dir() -> str | None:
     return "/dev/shm" if Path("/dev/shm").is_dir() else None
 
 
-def split_cpus() -> tuple[set[int], set[int]] | None:
-    """CPUs for the loop and for the test bed: the last CPU this process may use for the test
-    bed, the others for the loop; None with one CPU (or where affinity cannot be set)."""
-    if not hasattr(os, "sched_getaffinity"):
-        return None
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return None
-    return set(cpus[:-1]), {cpus[-1]}
+def _anonymous_memory(size: int) -> int:
+    """A descriptor of ``size`` bytes of shared memory that has no name (nothing to unlink)."""
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("formtrack-frames", os.MFD_CLOEXEC)
+    else:
+        fd, path = tempfile.mkstemp(prefix="formtrack-frames-", dir=_shm_dir())
+        os.unlink(path)  # at once: the descriptor keeps the memory, the name goes
+    try:
+        os.ftruncate(fd, size)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
 
 
 class Testbed:
@@ -149,7 +153,8 @@ class Testbed:
 
     def __init__(self, spec: TestbedSpec) -> None:
         self._loop_cpus: set[int] | None = None
-        self._pinned: tuple[int, set[int]] | None = None  # the loop's thread and its CPUs
+        self._pinned: PinnedThread | None = None  # the loop's thread and its CPUs
+        self._proc: subprocess.Popen[bytes] | None = None
         if spec.cpus is None:
             split = split_cpus()
             if split is not None:
@@ -160,44 +165,44 @@ class Testbed:
         self.spec = spec
         w, h = spec.geometry.resolution
         self.shape = (h, w)
-        fd, path = tempfile.mkstemp(prefix="formtrack-frames-", dir=_shm_dir())
+        memory = _anonymous_memory(Ring.size(spec.n, self.shape))
         try:
-            os.ftruncate(fd, _Ring.size(spec.n, self.shape))
-            self._map = mmap.mmap(fd, 0)
-        except BaseException:
-            os.unlink(path)
-            raise
-        finally:
-            os.close(fd)
-        frames_r, frames_w = os.pipe()
-        control_r, control_w = os.pipe()
-        cpus = ",".join(str(c) for c in spec.cpus or ())
-        self._frames = Connection(frames_r, writable=False)
-        self._control = Connection(control_w, readable=False)
-        try:
-            # A fresh interpreter (not fork: the loop's process may hold threads and locks;
-            # not multiprocessing's spawn: it would re-run the caller's main script).
-            self._proc: subprocess.Popen[bytes] | None = subprocess.Popen(
-                [sys.executable, "-c", _CHILD, str(frames_w), str(control_r), cpus],
-                stdin=subprocess.PIPE,
-                pass_fds=(frames_w, control_r),
-            )
-            os.close(frames_w)
-            os.close(control_r)
-            stdin = self._proc.stdin
-            if stdin is not None:
-                stdin.write(pickle.dumps((spec, path)))
-                stdin.close()
+            self._map = mmap.mmap(memory, 0)
+            frames_r, frames_w = os.pipe()
+            control_r, control_w = os.pipe()
+            self._frames = Connection(frames_r, writable=False)
+            self._control = Connection(control_w, readable=False)
+            self._start_child(spec, frames_w, control_r, memory)
             self.ports = self._handshake()
         except BaseException:
             self.close()
             raise
         finally:
-            with contextlib.suppress(OSError):
-                os.unlink(path)  # both processes have it mapped: freed when both are gone
-        self.ring = _Ring(self._map, spec.n, self.shape)
+            os.close(memory)  # both processes have it mapped: freed when both are gone
+        self.ring = Ring(self._map, spec.n, self.shape)
         self.camera = SharedFrameCamera(self)
         self._truth = np.array(spec.poses, dtype=np.float64)
+
+    def _start_child(self, spec: TestbedSpec, frames_w: int, control_r: int, memory: int) -> None:
+        """Start ``python -m formtrack.runtime.emulation.testbed_child`` with its pipes and
+        the frame memory (a fresh interpreter: not fork, the loop's process may hold threads
+        and locks; not multiprocessing's spawn, it would re-run the caller's main script)."""
+        cpus = ",".join(str(c) for c in spec.cpus or ())
+        fds = (frames_w, control_r, memory)
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", CHILD_MODULE, *(str(fd) for fd in fds), cpus],
+                stdin=subprocess.PIPE,
+                pass_fds=fds,
+            )
+        finally:
+            os.close(frames_w)
+            os.close(control_r)
+        stdin = self._proc.stdin
+        if stdin is not None:
+            with contextlib.suppress(BrokenPipeError):  # it died: the handshake says why
+                stdin.write(pickle.dumps(spec))
+                stdin.close()
 
     def _handshake(self) -> list[str]:
         if not self._frames.poll(_START_TIMEOUT):
@@ -218,10 +223,7 @@ class Testbed:
         """Keep the calling thread (the loop's) off the child's CPUs until :meth:`close`."""
         if self._loop_cpus is None or self._pinned is not None:
             return
-        before = os.sched_getaffinity(0)
-        with contextlib.suppress(OSError):  # only a speed-up
-            os.sched_setaffinity(0, self._loop_cpus)
-            self._pinned = (threading.get_native_id(), before)
+        self._pinned = PinnedThread(self._loop_cpus)  # only a speed-up: may not pin
 
     def send(self, message: str) -> None:
         """Tell the child ``"start"`` (render frames from now) or ``"stop"``."""
@@ -244,8 +246,7 @@ class Testbed:
                 conn.close()
         pinned, self._pinned = getattr(self, "_pinned", None), None
         if pinned is not None:
-            with contextlib.suppress(OSError):  # the loop's thread may be gone
-                os.sched_setaffinity(pinned[0], pinned[1])
+            pinned.restore()
         self.ring = None  # type: ignore[assignment]
         self.camera = None  # type: ignore[assignment]
         if getattr(self, "_map", None) is not None:
@@ -286,7 +287,7 @@ class SharedFrameCamera:
                 continue  # already overwritten: wait for a newer frame
             np.copyto(image, ring.images[slot])
             t = float(ring.header[slot, 1])
-            truth = ring.header[slot, _HEADER:].reshape(-1, 3).copy()
+            truth = ring.header[slot, HEADER:].reshape(-1, 3).copy()
             if ring.header[slot, 0] == k:  # the slot did not change while copying
                 break
         self._turn ^= 1
@@ -302,112 +303,16 @@ class SharedFrameCamera:
                 msg = conn.recv_bytes()
         except (EOFError, OSError):
             raise FormtrackError("the emulated test bed stopped delivering frames") from None
-        if len(msg) != _ANNOUNCE.size:
+        if len(msg) != ANNOUNCE.size:
             text = msg.decode(errors="replace").strip()
             raise FormtrackError(f"the emulated test bed failed: {text}")
-        k, slot = _ANNOUNCE.unpack(msg)
+        k, slot = ANNOUNCE.unpack(msg)
         return int(k), int(slot)
 
     def close(self) -> None:
         """Nothing to release (the test bed owns the ring)."""
 
 
-# ---------------------------------------------------------------------- the child process
-
-# The child takes its CPUs (argv[3], e.g. "1" or "2,3"; "" for any) before anything is
-# imported: the threads numpy's BLAS and OpenCV start on import inherit them. (Only a speed-up:
-# a system that refuses it runs the child anywhere.)
-_CHILD = """import contextlib, os, sys
-if sys.argv[3]:
-    with contextlib.suppress(OSError):
-        os.sched_setaffinity(0, {int(c) for c in sys.argv[3].split(",")})
-from formtrack.runtime.emulation.testbed import child_main
-child_main()
-"""
-
-
-def child_main() -> None:
-    """Entry point of the child: ``python -c _CHILD FRAMES_FD CONTROL_FD CPUS``, the spec on
-    stdin."""
-    spec, path = pickle.loads(sys.stdin.buffer.read())
-    frames = Connection(int(sys.argv[1]), readable=False)
-    control = Connection(int(sys.argv[2]), writable=False)
-    _serve(spec, path, frames, control)
-
-
-def _hidden(spec: TestbedSpec) -> Any:
-    if not spec.hide:
-        return None
-
-    def hidden(t: float) -> BoolArray:
-        mask = np.zeros(spec.n, dtype=bool)
-        for robot, at, until in spec.hide:
-            if t >= at and (until is None or t < until):
-                mask[robot] = True
-        return mask
-
-    return hidden
-
-
-def _serve(spec: TestbedSpec, path: str, frames: Connection, control: Connection) -> None:
-    """The child: emulate, then render a frame per period until told to stop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it stops the robots
-    clock = RealClock()
-    fleet: EmulatedFleet | None = None
-    try:
-        with open(path, "r+b") as fh:
-            buffer = mmap.mmap(fh.fileno(), 0)
-        ring = _Ring(buffer, spec.n, (spec.geometry.resolution[1], spec.geometry.resolution[0]))
-        t0 = clock.now()
-        world = World(spec.poses, spec.axle_length, t0)
-        fleet = EmulatedFleet(
-            world,
-            clock,
-            spec.folder,
-            origin=t0,
-            model=spec.model,
-            update_period=spec.update_period,
-            axle_length=spec.axle_length,
-            flush_interval=spec.flush_interval,
-        )
-        camera = SyntheticCamera(
-            world,
-            clock,
-            spec.geometry,
-            spec.fps,
-            offset=spec.offset,
-            rear_diameter=spec.rear_diameter,
-            front_diameter=spec.front_diameter,
-            blur=spec.blur,
-            noise=spec.noise,
-            exposure=spec.exposure,
-            seed=spec.seed,
-            hidden=_hidden(spec),
-            events=[(at, functools.partial(fleet.unplug, robot)) for robot, at in spec.unplug],
-        )
-        camera.render(np.asarray(spec.poses))  # OpenCV's first calls: not in frame 0
-        frames.send(("ready", fleet.ports))
-        if control.recv_bytes() != b"start":
-            return
-        slot = 0
-        while not control.poll():
-            ring.header[slot, 0] = -1.0  # the slot is being written
-            frame = camera.read(ring.images[slot])  # rendered straight into the slot
-            ring.header[slot, 1] = frame.t
-            ring.header[slot, _HEADER:] = camera.truth.ravel()
-            ring.header[slot, 0] = frame.index
-            frames.send_bytes(_ANNOUNCE.pack(frame.index, slot))
-            slot = (slot + 1) % SLOTS
-    except (EOFError, BrokenPipeError, ConnectionResetError):
-        pass  # the loop's process is gone, or closed the pipes
-    except Exception as exc:  # report any failure to the loop, in one line
-        text = f"{type(exc).__name__}: {exc}".ljust(_ANNOUNCE.size + 1)
-        with contextlib.suppress(OSError):
-            if fleet is None:
-                frames.send(("error", text.strip()))
-            else:
-                frames.send_bytes(text.encode())
-        traceback.print_exc()
-    finally:
-        if fleet is not None:
-            fleet.close()
+#: The child's module: ``python -m`` it with FRAMES_FD CONTROL_FD MEMORY_FD CPUS, the spec
+#: pickled on stdin.
+CHILD_MODULE = "formtrack.runtime.emulation.testbed_child"
