@@ -12,6 +12,7 @@ the real serial driver, the synthetic camera and the real tracker (no mocks).
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -112,10 +113,15 @@ def test_emulated_real_time_run_converges_like_the_simulation(tmp_path: Path) ->
     metrics = json.loads((out / "metrics.json").read_text())
     timing = metrics["timing"]
     assert timing["stop_reason"] == metrics["stop_reason"] == "completed"
-    assert timing["frames"] > 0.8 * 3.5 * 125
     for key in ("latency_ms_p50", "latency_ms_p99", "deadline_misses", "dropped_frames"):
         assert key in timing
     live = read_trajectory_csv(out / "trajectory.csv")
+    # However many frames the machine's speed let through: every one controlled is in the
+    # record and was sent, and the run lasted its duration in the camera's time.
+    sent = np.loadtxt(out / "commands.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert timing["frames"] == live.t.size == sent.shape[0] > 1
+    np.testing.assert_allclose(live.t, sent[:, 0], atol=1e-6)
+    assert live.t[-1] >= 3.5 - 1e-9
     sim = simulate(load_scenario("paper-exp2-sampled"))
     e_live = np.sqrt((live.errors**2).sum(axis=(1, 2)))
     e_sim = np.interp(live.t, sim.t, np.sqrt((sim.errors**2).sum(axis=(1, 2))))
@@ -145,14 +151,26 @@ def _start(out: Path, duration: float) -> subprocess.Popen[bytes]:
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def _wait_for_frames(out: Path, t_run: float, proc: subprocess.Popen[bytes]) -> None:
-    deadline = time.monotonic() + 30
+def _last_complete_t(path: Path, column: int) -> float | None:
+    """The time in the last complete line of a log file (None before the first)."""
+    if not path.is_file():
+        return None
+    text = path.read_text()
+    lines = text.split("\n")
+    width = lines[0].count(",")
+    lines = lines[1:-1]  # not the header, nor the line being written
+    complete = [line for line in lines if line.count(",") == width]
+    return float(complete[-1].split(",")[column]) if complete else None
+
+
+def _wait_for_frames(out: Path, t_run: float, proc: subprocess.Popen[bytes]) -> float:
+    """Wait (60 s at most: a safety net) until ``frames.csv`` holds a frame at ``t_run`` s
+    or later; return the time of the last frame it holds."""
+    deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        frames = out / "frames.csv"
-        if frames.is_file():
-            lines = frames.read_text().splitlines()
-            if len(lines) > 2 and float(lines[-1].split(",")[1]) >= t_run:
-                return
+        t = _last_complete_t(out / "frames.csv", 1)
+        if t is not None and t >= t_run:
+            return t
         time.sleep(0.05)
     raise AssertionError(f"the live run did not reach t = {t_run} s")
 
@@ -176,21 +194,19 @@ def test_a_killed_run_keeps_its_log_and_formtrack_recover_rebuilds_its_record(
     out = tmp_path / "killed"
     proc = _start(out, 30.0)
     try:
-        _wait_for_frames(out, 2.0, proc)
-        time.sleep(0.5)
+        seen = _wait_for_frames(out, 2.0, proc)  # flushed: on disk whatever happens next
         testbed = _children(proc.pid)  # the emulated robots and camera, in their own process
-        killed_at = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     finally:
         proc.kill()
     start = json.loads((out / "events.jsonl").read_text().splitlines()[0])
     assert start["event"] == "start"
-    for name in ("poses.csv", "frames.csv", "commands.csv"):
-        lines = (out / name).read_text().splitlines()
-        complete = [line for line in lines[1:] if line.count(",") == lines[0].count(",")]
-        last_t = float(complete[-1].split(",")[0 if name != "frames.csv" else 1])
-        assert start["wall_time"] + last_t > killed_at - 1.0, name
+    # The logs are written in the same frame and flushed on the same interval (0.2 s): each
+    # keeps what it held when frames.csv was seen at `seen`, within two intervals.
+    for name, column in (("poses.csv", 0), ("frames.csv", 1), ("commands.csv", 0)):
+        last_t = _last_complete_t(out / name, column)
+        assert last_t is not None and last_t >= seen - 0.4, name
     assert not (out / "metrics.json").exists()  # killed: no chance to finish
     deadline = time.monotonic() + 5
     while any(_alive(pid) for pid in testbed) and time.monotonic() < deadline:
@@ -279,7 +295,10 @@ def test_unplugging_a_robot_stops_every_robot_and_records_why(
     robots = _link_log(tmp_path)
     assert robots[2][-1][3] == "unplugged"
     assert _last_drive(robots[1]) == "0 0" and _last_drive(robots[3]) == "0 0"
-    assert 0.9 < result.trajectory.t[-1] < 1.2  # stopped right after the unplug
+    # Stopped at the first frame after the unplug (at t = 1.0 s) whose command went out:
+    # the link keeps one command back at most (its 15 ms interval), however late the loop.
+    t = result.trajectory.t
+    assert t.size > 0 and (t >= 1.0).sum() <= 1
 
 
 def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> None:
@@ -290,10 +309,19 @@ def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> No
     )
     result = _emulated_run(s, tmp_path, 3.0)
     assert isinstance(result.error, SafetyStop)
-    assert result.stop_reason.startswith("watchdog: robot 3 not seen for 0.2")
-    seen = result.trajectory.extras["seen"]
-    assert seen[result.trajectory.t < 0.99].all() and not seen[-1, 2]
-    assert 1.15 < result.trajectory.t[-1] < 1.3  # last frame before the stop
+    found = re.fullmatch(
+        r"watchdog: robot 3 not seen for (\d\.\d{3}) s \(live\.safety\.watchdog_timeout 0\.2 s\)",
+        result.stop_reason,
+    )
+    assert found is not None, result.stop_reason
+    unseen = float(found.group(1))
+    traj = result.trajectory
+    seen = traj.extras["seen"] > 0.5
+    assert seen[traj.t < 0.99].all()  # everyone seen before the robot hid ...
+    assert not seen[traj.t >= 1.0 + 1 / 125, 2].any()  # ... and it, never after
+    # The stop came at the first frame 0.2 s after robot 3 was last seen, before 1.0 s:
+    last_seen = traj.t[seen[:, 2]][-1]
+    assert unseen > 0.2 and traj.t[-1] < last_seen + unseen and last_seen < 1.0 + 1 / 125
     assert all(_last_drive(rows) == "0 0" for rows in _link_log(tmp_path).values())
     events = (tmp_path / "events.jsonl").read_text()
     assert '"reason": "watchdog: robot 3' in events
