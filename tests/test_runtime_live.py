@@ -321,7 +321,7 @@ def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> No
     assert not seen[traj.t >= 1.0 + 1 / 125, 2].any()  # ... and it, never after
     # The stop came at the first frame 0.2 s after robot 3 was last seen, before 1.0 s:
     last_seen = traj.t[seen[:, 2]][-1]
-    assert unseen > 0.2 and traj.t[-1] < last_seen + unseen and last_seen < 1.0 + 1 / 125
+    assert unseen >= 0.2 and traj.t[-1] < last_seen + unseen and last_seen < 1.0 + 1 / 125
     assert all(_last_drive(rows) == "0 0" for rows in _link_log(tmp_path).values())
     events = (tmp_path / "events.jsonl").read_text()
     assert '"reason": "watchdog: robot 3' in events
