@@ -105,7 +105,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
 
 def _live(args: argparse.Namespace, stop: Any) -> int:
     from formtrack.errors import OutputError
-    from formtrack.files import atomic_write_text
+    from formtrack.files import atomic_write_text, check_writable
     from formtrack.runtime.loop import run_live
     from formtrack.runtime.rig import controller_config, emulated_rig, hardware_rig, loop_settings
     from formtrack.scenario import load_scenario
@@ -120,6 +120,7 @@ def _live(args: argparse.Namespace, stop: Any) -> int:
     if not args.force:
         report.raise_for_issues()
     folder = _new_folder(args.out, scenario.name or "run")
+    check_writable(folder, what="--out")
     made = _FolderMade(folder)
     base = Path(args.scenario).resolve().parent if Path(args.scenario).is_file() else None
     meta = {"scenario": scenario.name, "mode": "emulated" if args.emulate else "hardware"}
