@@ -119,13 +119,12 @@ def _logs(folder: Path, n: int) -> _Logs:
         "frames.csv": _table(folder / "frames.csv", _FRAME_COLUMNS, _T),
     }
     poses, sent, frames = (tables[k].rows for k in tables)
-    ends = [float(rows[-1, col]) for rows, col in ((poses, 0), (sent, 0), (frames, _T))]
-    ends = [e for e in ends if e == e] if poses.size and sent.size and frames.size else []
+    ends = [float(r[-1, c]) for r, c in ((poses, 0), (sent, 0), (frames, _T)) if r.shape[0]]
     return _Logs(
         poses=poses,
         commands={float(row[0]): row[1:].reshape(n, 4)[:, :2] for row in sent},
         timing={float(row[_T]): row for row in frames},
-        end=min(ends) if ends else -np.inf,
+        end=min(ends) if len(ends) == len(tables) else -np.inf,
         dropped=int(frames[-1, _DROPPED]) if frames.shape[0] else 0,
         skipped={k: t.skipped for k, t in tables.items() if t.skipped},
     )
