@@ -124,6 +124,7 @@ def _live(args: argparse.Namespace, stop: Any) -> int:
     made = _FolderMade(folder)
     base = Path(args.scenario).resolve().parent if Path(args.scenario).is_file() else None
     meta = {"scenario": scenario.name, "mode": "emulated" if args.emulate else "hardware"}
+    result = None
     try:
         rig = (
             emulated_rig(scenario, folder, extent=report.extent)
@@ -146,7 +147,8 @@ def _live(args: argparse.Namespace, stop: Any) -> int:
         finally:
             rig.close()
     except BaseException:
-        made.discard()  # the loop never took over: nothing worth keeping was written
+        if result is None:  # the loop never took over: nothing worth keeping was written
+            made.discard()
         raise
     try:
         metrics = write_live_run(result)

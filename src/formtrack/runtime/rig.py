@@ -22,7 +22,8 @@ import numpy.typing as npt
 import yaml
 
 from formtrack._types import BoolArray, FloatArray
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import atomic_write_text, os_error_line
 from formtrack.models import UnicycleModel
 from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.camera.sources import open_camera
@@ -254,14 +255,17 @@ def emulated_rig(
     """
     live = live_spec(scenario)
     emu = live.emulate
-    model = live_model(scenario)
+    live_model(scenario)  # unicycles only: refused before anything is made
     clock = RealClock() if clock is None else clock
     lockstep = isinstance(clock, VirtualClock)
     if separate_process is None:
         separate_process = not lockstep
     if separate_process and lockstep:
         raise FormtrackError("a lock-step (virtual clock) rig cannot run in a separate process")
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"run folder {os_error_line(folder, exc)}") from None
     geometry = CameraGeometry.overhead(
         planned_view(scenario, extent),
         (emu.resolution[0], emu.resolution[1]),
@@ -269,70 +273,15 @@ def emulated_rig(
         emu.tilt,
         emu.distortion,
     )
-    tr = live.tracker
-    camera_options: dict[str, Any] = {
-        "offset": model.l,
-        "rear_diameter": tr.rear_diameter,
-        "front_diameter": tr.front_diameter,
-        "blur": emu.blur,
-        "noise": emu.noise,
-        "exposure": emu.exposure,
-        "seed": emu.seed,
-    }
-    testbed: Testbed | None = None
-    fleet: EmulatedFleet | None = None
-    world: World | None = None
-    camera: Any
-    if separate_process:
-        testbed = Testbed(
-            TestbedSpec(
-                poses=scenario.initial_states(),
-                axle_length=model.axle_length,
-                geometry=geometry,
-                fps=frame_rate(scenario),
-                folder=folder,
-                model=live.robots.model,
-                update_period=emu.update_period,
-                flush_interval=live.log_flush,
-                hide=[(f.robot - 1, f.at, f.until) for f in emu.faults if f.type == "hide"],
-                unplug=[(f.robot - 1, f.at) for f in emu.faults if f.type == "unplug"],
-                **camera_options,
-            )
-        )
-        camera, ports = testbed.camera, testbed.ports
-    else:
-        t0 = clock.now()
-        world = World(scenario.initial_states(), model.axle_length, t0)
-        fleet = EmulatedFleet(
-            world,
-            clock,
-            folder,
-            origin=t0,
-            model=live.robots.model,
-            update_period=emu.update_period,
-            axle_length=model.axle_length,
-            flush_interval=live.log_flush,
-        )
-        camera = SyntheticCamera(
-            world,
-            clock,
-            geometry,
-            frame_rate(scenario),
-            hidden=_occlusions(scenario),
-            events=[
-                (f.at, functools.partial(fleet.unplug, f.robot - 1))
-                for f in emu.faults
-                if f.type == "unplug"
-            ],
-            **camera_options,
-        )
-        ports = fleet.ports
+    testbed, fleet, world, camera, ports = _emulated_hardware(
+        scenario, folder, geometry, clock, separate_process
+    )
     try:
         calibration = geometry.calibration()
         image_points, world_points = geometry.calibration_points()
-        (folder / "calibration.yaml").write_text(
+        atomic_write_text(
+            folder / "calibration.yaml",
             yaml.safe_dump(calibration.to_dict(image_points, world_points), sort_keys=False),
-            encoding="utf-8",
         )
         tracker = Tracker(calibration, tracker_params(scenario), scenario.n_robots)
         source = CameraPoseSource(camera, tracker, scenario.initial_states())
@@ -355,6 +304,73 @@ def emulated_rig(
         for emulated, port_link in zip(fleet.robots, serial_fleet.links, strict=True):
             clock.add_sync(_sync(emulated, port_link))
     return Rig(source, serial_fleet, clock, calibration, fleet, world, testbed)
+
+
+def _emulated_hardware(
+    scenario: Scenario,
+    folder: Path,
+    geometry: CameraGeometry,
+    clock: Clock,
+    separate_process: bool,
+) -> tuple[Testbed | None, EmulatedFleet | None, World | None, Any, list[str]]:
+    """The emulated robots and camera of :func:`emulated_rig`: in a child process (the test
+    bed) or in this one (fleet and world); returns them, the camera and the robots' ports."""
+    live = live_spec(scenario)
+    emu = live.emulate
+    model = live_model(scenario)
+    tr = live.tracker
+    camera_options: dict[str, Any] = {
+        "offset": model.l,
+        "rear_diameter": tr.rear_diameter,
+        "front_diameter": tr.front_diameter,
+        "blur": emu.blur,
+        "noise": emu.noise,
+        "exposure": emu.exposure,
+        "seed": emu.seed,
+    }
+    if separate_process:
+        testbed = Testbed(
+            TestbedSpec(
+                poses=scenario.initial_states(),
+                axle_length=model.axle_length,
+                geometry=geometry,
+                fps=frame_rate(scenario),
+                folder=folder,
+                model=live.robots.model,
+                update_period=emu.update_period,
+                flush_interval=live.log_flush,
+                hide=[(f.robot - 1, f.at, f.until) for f in emu.faults if f.type == "hide"],
+                unplug=[(f.robot - 1, f.at) for f in emu.faults if f.type == "unplug"],
+                **camera_options,
+            )
+        )
+        return testbed, None, None, testbed.camera, testbed.ports
+    t0 = clock.now()
+    world = World(scenario.initial_states(), model.axle_length, t0)
+    fleet = EmulatedFleet(
+        world,
+        clock,
+        folder,
+        origin=t0,
+        model=live.robots.model,
+        update_period=emu.update_period,
+        axle_length=model.axle_length,
+        flush_interval=live.log_flush,
+    )
+    camera = SyntheticCamera(
+        world,
+        clock,
+        geometry,
+        frame_rate(scenario),
+        hidden=_occlusions(scenario),
+        events=[
+            (f.at, functools.partial(fleet.unplug, f.robot - 1))
+            for f in emu.faults
+            if f.type == "unplug"
+        ],
+        **camera_options,
+    )
+    return None, fleet, world, camera, fleet.ports
 
 
 def _sync(emulated: Any, port_link: Any) -> Any:
