@@ -54,7 +54,11 @@ def _lockstep(s: Scenario, folder: Path, duration: float) -> tuple[Any, Simulate
     world = World(s.initial_states(), cfg.model.axle_length, clock.now())
     link = SimulatedLink(world, clock)
     source = WorldPoseSource(world, clock, FPS, cfg.model.l)
-    result = run_live(cfg, source, link, folder, loop_settings(s, duration))
+    # the stall watchdog on a clock of its own that never moves: a loaded machine pausing
+    # this process is not a stall of a lock-step run
+    result = run_live(
+        cfg, source, link, folder, loop_settings(s, duration), watch_clock=VirtualClock()
+    )
     return result, link, world
 
 

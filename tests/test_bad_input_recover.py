@@ -45,7 +45,7 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> Path:
     world = World(s.initial_states(), cfg.model.axle_length, clock.now())
     link = SimulatedLink(world, clock)
     source = WorldPoseSource(world, clock, 125.0, cfg.model.l, s.build_sensing())
-    result = run_live(cfg, source, link, folder, loop_settings(s, 1.8))
+    result = run_live(cfg, source, link, folder, loop_settings(s, 1.8), watch_clock=VirtualClock())
     assert result.timing["frames"] == FRAMES
     (folder / "scenario.yaml").write_text(s.to_yaml())
     return folder

@@ -23,7 +23,6 @@ from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.clock import VirtualClock
 from formtrack.runtime.emulation.synthetic import CameraGeometry, SyntheticCamera
 from formtrack.runtime.emulation.world import World
-from formtrack.runtime.guard import SafetyLimits
 from formtrack.runtime.loop import LoopSettings, run_live
 from formtrack.runtime.rig import controller_config
 from formtrack.runtime.robots.sim_link import SimulatedLink
@@ -176,10 +175,11 @@ def test_the_loop_runs_at_real_time_priority_without_automatic_gc(tmp_path: Path
         source,
         SimulatedLink(world, clock),
         tmp_path,
-        # a generous stall timeout: this test is about the scheduling policy and the
-        # collector, and a loaded CI machine may pause the process for 0.25 s
-        LoopSettings(duration=0.2, limits=SafetyLimits(stall_timeout=5.0), priority=3),
+        LoopSettings(duration=0.2, priority=3),
         on_frame=lambda k, t: during.append((os.sched_getscheduler(0), gc.isenabled())),
+        # the stall watchdog on a clock that never moves: this test is about the scheduling
+        # policy and the collector, and a loaded machine may pause the process at any time
+        watch_clock=VirtualClock(),
     )
     assert result.stop_reason == "completed" and len(during) == 26
     assert set(during) == {(os.SCHED_FIFO, False)}

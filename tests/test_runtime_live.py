@@ -77,7 +77,10 @@ def test_lockstep_live_run_reproduces_the_sampled_engine(
         link = SimulatedLink(world, clock)
     source = WorldPoseSource(world, clock, 125.0, cfg.model.l, s.build_sensing())
     try:
-        result = run_live(cfg, source, link, tmp_path, loop_settings(s, 2.0))
+        # the stall watchdog on a clock that never moves: lock-step has no real time to stall
+        result = run_live(
+            cfg, source, link, tmp_path, loop_settings(s, 2.0), watch_clock=VirtualClock()
+        )
     finally:
         link.close()
         if fleet is not None:
@@ -270,6 +273,7 @@ def _emulated_run(s: Scenario, folder: Path, duration: float, separate: bool = T
             folder,
             loop_settings(s, duration),
             truth=rig.truth,
+            watch_clock=VirtualClock(),  # these runs are about their faults, not about stalls
         )
     finally:
         rig.close()
