@@ -360,3 +360,32 @@ def test_events_keep_every_json_object_of_any_mix(mix: list[tuple[str, object]])
     events, bad = events_of(text)
     assert events == [item for kind, item in mix if kind == "object"]
     assert bad == sum(kind == "other" for kind, _ in mix)
+
+
+def test_a_read_only_run_folder_is_refused_before_the_replay(logged: Path, tmp_path: Path) -> None:
+    mount = tmp_path / "ro"
+    mount.mkdir()
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)],
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip() or 'not root'}")
+    try:
+        shutil.copytree(logged, mount / "run")
+        again = subprocess.run(["mount", "-o", "remount,ro", str(mount)], capture_output=True)
+        if again.returncode != 0:
+            pytest.skip("cannot remount the tmpfs read-only here")
+        code = subprocess.run(
+            [sys.executable, "-m", "formtrack", "recover", str(mount / "run")],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")},
+            timeout=120,
+        )
+        assert code.returncode == 2 and code.stderr.count("\n") == 1, code.stderr
+        assert code.stderr.startswith("formtrack: error: recover "), code.stderr
+        assert "not writable" in code.stderr or "read-only" in code.stderr, code.stderr
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
