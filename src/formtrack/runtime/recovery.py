@@ -38,7 +38,7 @@ import numpy as np
 from formtrack._types import FloatArray
 from formtrack.errors import FormtrackError
 from formtrack.files import os_error_line
-from formtrack.runtime.controller import initial_state, step
+from formtrack.runtime.controller import ControllerConfig, initial_state, step
 from formtrack.runtime.lines import Table, read_table
 from formtrack.runtime.loop import LiveResult
 from formtrack.runtime.record import Record, record_trajectory
@@ -180,7 +180,7 @@ def recover_run(folder: Path) -> LiveResult:
     )
 
 
-def _replay(config: Any, logs: _Logs) -> tuple[Record, float]:
+def _replay(config: ControllerConfig, logs: _Logs) -> tuple[Record, float]:
     """Replay the logged poses through the run's controller, as the loop did; return the
     record and the largest difference between the logged and the replayed commands."""
     n = config.formation.n

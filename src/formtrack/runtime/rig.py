@@ -36,9 +36,10 @@ from formtrack.runtime.emulation.testbed import Testbed, TestbedSpec
 from formtrack.runtime.emulation.world import World
 from formtrack.runtime.guard import SafetyLimits
 from formtrack.runtime.interfaces import PoseSource, RobotLink
-from formtrack.runtime.loop import Deadlines, LoopSettings
+from formtrack.runtime.loop import LoopSettings
 from formtrack.runtime.robots.serial_link import SerialFleet
 from formtrack.runtime.source import CameraPoseSource
+from formtrack.runtime.timing import Deadlines
 from formtrack.scenario import LiveSpec, Scenario, UnicycleRobotsSpec
 
 #: Margin around the planned run that the emulated camera also films (m).
