@@ -116,8 +116,7 @@ def test_a_controller_that_diverges_is_named_as_such() -> None:
     wheels = np.array([[0.1, 0.2], [np.inf, 0.0], [0.3, np.nan]])
     assert not_finite_reason(cfg, 0.5, wheels) == (
         "non-finite command: robot 2's wheel speeds at t = 0.500 s are not finite: the "
-        "controller diverged (gains too high for the frame period 0.008 s?); every robot was "
-        "stopped"
+        "controller diverged (gains too high for the frame period 0.008 s?)"
     )
 
 
@@ -155,6 +154,56 @@ def test_live_cli_with_a_path_that_becomes_non_finite_is_one_line_and_exit_2(
         links = [r.split(",") for r in (out / "link.log").read_text().splitlines()[1:]]
         for robot in ("1", "2", "3"):
             assert [r[4] for r in links if r[1] == robot and r[3] == "drive_direct"][-1] == "0 0"
+
+
+class _BrokenSource(WorldPoseSource):
+    """A pose source whose driver fails (a bug, not a user error) after ``frames`` frames."""
+
+    def __init__(self, *args: object, frames: int, exc: Exception) -> None:
+        super().__init__(*args)  # type: ignore[arg-type]
+        self.frames, self.exc, self.reads = frames, exc, 0
+
+    def read(self) -> tuple[float, np.ndarray]:
+        self.reads += 1
+        if self.reads > self.frames:
+            raise self.exc
+        return super().read()
+
+
+@pytest.mark.parametrize(
+    ("exc", "what"),
+    [
+        (ValueError("cannot convert float NaN to integer"), "ValueError: cannot convert float NaN"),
+        (OSError(5, "Input/output error"), "OSError: [Errno 5] Input/output error"),
+        (ZeroDivisionError("division by zero"), "ZeroDivisionError: division by zero"),
+        (RuntimeError("two\nlines"), "RuntimeError: two lines"),
+    ],
+    ids=["ValueError", "OSError", "ZeroDivisionError", "multi-line-message"],
+)
+def test_an_internal_error_in_the_loop_ends_as_a_stop(
+    tmp_path: Path, exc: Exception, what: str
+) -> None:
+    from formtrack.cli.live import write_live_run
+
+    s = _scenario()
+    cfg = controller_config(s)
+    clock = VirtualClock()
+    world = World(s.initial_states(), cfg.model.axle_length, clock.now())
+    link = SimulatedLink(world, clock)
+    source = _BrokenSource(world, clock, FPS, cfg.model.l, frames=40, exc=exc)
+    result = run_live(
+        cfg, source, link, tmp_path, loop_settings(s, 1.0), watch_clock=VirtualClock()
+    )
+    assert result.stop_reason.startswith(f"internal error after t = 0.312 s: {what}")
+    assert isinstance(result.error, FormtrackError) and "\n" not in str(result.error)
+    assert str(result.error).startswith("the live loop stopped on an internal error after t = ")
+    assert str(result.error).endswith("every robot was stopped (traceback in events.jsonl)")
+    assert link.halted
+    events = _events(tmp_path)
+    crash, stop = events[-2], events[-1]
+    assert crash["event"] == "crash" and "Traceback (most recent call last)" in crash["traceback"]
+    assert stop["event"] == "stop" and stop["reason"] == result.stop_reason
+    assert write_live_run(result)["timing"]["frames"] == 40
 
 
 # --------------------------------------------------------------- stop signals while starting

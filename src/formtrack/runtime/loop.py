@@ -242,11 +242,11 @@ def not_finite_reason(config: ControllerConfig, t: float, wheels: FloatArray) ->
         x, y = (float(v) for v in np.asarray(m).reshape(-1)[:2])
         return (
             f"non-finite command: {where}: the desired path is not finite there "
-            f"(m = ({x:g}, {y:g})); every robot was stopped"
+            f"(m = ({x:g}, {y:g}))"
         )
     return (
         f"non-finite command: {where}: the controller diverged (gains too high for the "
-        f"frame period {config.period:g} s?); every robot was stopped"
+        f"frame period {config.period:g} s?)"
     )
 
 

@@ -53,7 +53,13 @@ def main(argv: list[str] | None = None) -> None:
     # this process to exit (and if the loop's process is gone, the pipe breaks).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    frames_fd, control_fd, memory_fd, cpus = (sys.argv[1:] if argv is None else argv)[:4]
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 4:
+        sys.exit(
+            f"usage: python -m {__spec__.name if __spec__ else __name__} "
+            "FRAMES_FD CONTROL_FD MEMORY_FD CPUS (started by formtrack live --emulate)"
+        )
+    frames_fd, control_fd, memory_fd, cpus = args
     _take_cpus(cpus)
     frames = Connection(int(frames_fd), readable=False)
     control = Connection(int(control_fd), writable=False)
