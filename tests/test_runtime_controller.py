@@ -36,7 +36,7 @@ def test_a_robot_not_seen_keeps_its_pose_for_the_others_and_its_last_command(nam
     held_state, held = step(cfg, state, 0.016, hidden)
     # the same frame with robot 2 at its last measured pose: what the others were given
     stand_in = moved.copy()
-    stand_in[1] = state.poses[1]
+    stand_in[1] = state.measured[1]
     full_state, full = step(cfg, state, 0.016, stand_in)
     others = [0, 2]
     np.testing.assert_array_equal(held.command[others], full.command[others])
@@ -44,7 +44,7 @@ def test_a_robot_not_seen_keeps_its_pose_for_the_others_and_its_last_command(nam
     np.testing.assert_array_equal(held.u_bar, full.u_bar)
     np.testing.assert_array_equal(held.command[1], first.command[1])
     np.testing.assert_array_equal(held.held, [False, True, False])
-    np.testing.assert_array_equal(held_state.poses, full_state.poses)
+    np.testing.assert_array_equal(held_state.measured, full_state.measured)
     np.testing.assert_array_equal(held_state.eta, full_state.eta)
     # the wheel speeds sent are the model's own; a held robot's are those of its command
     np.testing.assert_allclose(held.wheels[1], first.wheels[1], rtol=0, atol=1e-12)

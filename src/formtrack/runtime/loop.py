@@ -366,7 +366,7 @@ def _loop(
             or latency > dl.total
         )
         rec.t.append(t)
-        rec.poses.append(state.poses.copy())
+        rec.poses.append(state.measured.copy())
         rec.seen.append(seen)
         rec.command.append(out.command)
         rec.phi.append(out.phi)

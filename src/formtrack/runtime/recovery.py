@@ -118,7 +118,7 @@ def recover_run(folder: Path) -> LiveResult:
         mismatch = max(mismatch, float(np.abs(command - out.command).max()))
         f = timing[t]
         rec.t.append(t)
-        rec.poses.append(state.poses.copy())
+        rec.poses.append(state.measured.copy())
         rec.seen.append(seen)
         rec.command.append(command)
         rec.phi.append(out.phi)

@@ -38,6 +38,7 @@ from formtrack.runtime.interfaces import PoseSource, RobotLink
 from formtrack.runtime.loop import Deadlines, LoopSettings
 from formtrack.runtime.robots.serial_link import SerialFleet
 from formtrack.runtime.source import CameraPoseSource
+from formtrack.safety import Avoidance
 from formtrack.scenario import LiveSpec, Scenario, UnicycleRobotsSpec
 
 #: Margin around the planned run that the emulated camera also films (m).
@@ -76,9 +77,8 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
         path=scenario.build_path(),
         law=scenario.build_law(),
         model=live_model(scenario),
-        avoidance_radius=scenario.safety.avoidance_radius,
-        avoidance_gain=scenario.safety.avoidance_gain,
         period=1.0 / frame_rate(scenario),
+        avoidance=Avoidance(scenario.safety.avoidance_radius, scenario.safety.avoidance_gain),
     )
 
 

@@ -17,11 +17,12 @@ from dataclasses import replace
 from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.models import PointModel
+from formtrack.safety import Avoidance
 from formtrack.scenario import Scenario
 from formtrack.sim.compiled import engine as compiled
 from formtrack.sim.continuous import choose_solver, simulate_continuous
 from formtrack.sim.exact import simulate_exact
-from formtrack.sim.sampled import Avoidance, simulate_sampled
+from formtrack.sim.sampled import simulate_sampled
 
 Progress = Callable[[float], None]
 Engine = Callable[[Scenario, Progress | None], Trajectory]

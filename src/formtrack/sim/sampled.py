@@ -1,10 +1,9 @@
 """The sampled-data engine: the controller of a real platform, simulated sample by sample.
 
 At every t_k = k dt the controller takes a measurement (the :mod:`formtrack.sensing` model:
-quantisation, noise, latency, dropped frames), updates its velocity filters
-(:func:`formtrack.estimators.filter_step`), evaluates the law (:func:`formtrack.laws.control`,
-the same code the continuous engine and the live loop run), adds the optional avoidance term
-and turns the result into actuator commands through the robot model (wheel limits,
+quantisation, noise, latency, dropped frames) and runs one sample of
+:mod:`formtrack.controller`, the pipeline the live loop runs too: velocity filters, law,
+optional avoidance term, actuator commands through the robot model (wheel limits,
 quantisation). The command is held until t_(k+1) (zero-order hold) and the robots move
 exactly over the period (an arc for a unicycle, a line for a point robot).
 
@@ -17,27 +16,21 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
-from formtrack.estimators import filter_step, initial_filter_state, velocity_estimate_errors
+from formtrack.controller import ControllerConfig, initial_state, step
+from formtrack.estimators import velocity_estimate_errors
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
-from formtrack.laws import Law, control
+from formtrack.laws import Law
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
-from formtrack.safety import avoidance, min_distance
+from formtrack.safety import Avoidance, min_distance
 from formtrack.sensing import Sensing, measure_points, measure_poses
 
-
-@dataclass(frozen=True)
-class Avoidance:
-    """Reactive collision avoidance: radius R (m, 0 = off) and gain (m^3/s)."""
-
-    radius: float = 0.0
-    gain: float = 0.05
+__all__ = ["Avoidance", "simulate_sampled"]
 
 
 def _measure(
@@ -89,8 +82,8 @@ def simulate_sampled(
     rng = np.random.default_rng(sense.seed)
     steps = round(t_final / dt)
     n = formation.n
-    est = law.estimated_robots(formation)
-    tau = float(law.tau) if law.approximate and law.tau is not None else 0.0
+    config = ControllerConfig(formation, path, law, robot, dt, avoid, sense.comm_delay_steps)
+    est = config.estimated
     states = np.array(initial, dtype=np.float64)
 
     rows = np.arange(0, steps + 1, output_every)
@@ -110,11 +103,7 @@ def simulate_sampled(
     first = _measure(robot, states, sense, rng)
     for _ in range(sense.latency_steps):
         frames.append(first)
-    eta = initial_filter_state(robot.outputs(first)[est], law.filter_init)
-    eta_m = initial_filter_state(path.jet(0.0)[0], law.filter_init)
-    shared: deque[FloatArray] = deque(maxlen=sense.comm_delay_steps + 1)
-    sent: deque[FloatArray] = deque(maxlen=max(sense.comm_delay_steps, 1))
-    last_update = -dt
+    memory = initial_state(config, 0.0, first)
     command = np.zeros((n, 2))
     u_bar = np.zeros((n, 2))
     phi = np.full((n, 2), np.nan)
@@ -132,31 +121,10 @@ def simulate_sampled(
         frame = first if k == 0 else (None if dropped_now else _measure(robot, states, sense, rng))
         frames.append(frame)
         seen = frames[0]
-        if seen is not None:
-            z_meas = robot.outputs(seen)
-            elapsed = t - last_update
-            last_update = t
-            if law.approximate:
-                eta, phi_est = filter_step(eta, z_meas[est], elapsed, tau)
-                eta_m, phi_m = filter_step(eta_m, m, elapsed, tau)
-                phi = np.full((n, 2), np.nan)
-                phi[est] = phi_est
-            v_path = phi_m if law.approximate else dm
-            # gamma2's neighbour velocity as communicated, comm_delay_steps samples old: the
-            # estimate phi (approximate) or the neighbour's command (exact; with no delay the
-            # commands are solved down the chain within the sample).
-            v_robots: FloatArray | None = None
-            if law.name == "gamma2" and law.approximate:
-                shared.append(np.nan_to_num(phi))
-                v_robots = shared[0]
-            elif law.name == "gamma2" and sense.comm_delay_steps > 0:
-                v_robots = sent[0] if sent else np.zeros((n, 2))
-            u_bar = control(law, formation, z_meas, m, v_path, v_robots)
-            if law.name == "gamma2" and not law.approximate and sense.comm_delay_steps > 0:
-                sent.append(u_bar)
-            u_bar = u_bar + avoidance(z_meas, avoid.radius, avoid.gain)
-            command, sat = robot.command(seen, u_bar)
-            saturated_steps += int(sat.any())
+        if seen is not None:  # a dropped frame: the controller holds its command
+            memory, sample = step(config, memory, t, seen, (m, dm))
+            command, u_bar, phi, phi_m = sample.command, sample.u_bar, sample.phi, sample.phi_m
+            saturated_steps += int(sample.saturated.any())
         else:
             dropped += 1
 

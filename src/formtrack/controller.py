@@ -1,0 +1,233 @@
+"""The per-sample controller: filters, neighbour velocities, law, avoidance, actuator command.
+
+One sample of the pipeline that every sampled-data loop runs: the sampled engine
+(:func:`formtrack.sim.sampled.simulate_sampled`) at each t_k, the live loop
+(:mod:`formtrack.runtime.controller`, which adds what only a camera meets: robots not seen)
+at each frame, and the per-robot agents of a decentralised run. At a sample taken at time t:
+
+1. the velocity filters (:func:`formtrack.estimators.filter_step`, with the time elapsed
+   since the last sample used) estimate the path's velocity phi_m and, for gamma2, the
+   velocities phi_i of the robots that are followed;
+2. gamma2's neighbour velocities as communicated, ``comm_delay_steps`` samples old: the
+   estimates phi (approximate velocities) or the parents' commands (exact velocities; with
+   no delay the commands are solved down the tree within the sample);
+3. the law (:func:`formtrack.laws.control`, the one implementation);
+4. the reactive avoidance term (:func:`formtrack.safety.avoidance`);
+5. the robot model's command (input-output linearisation, wheel limit, quantisation).
+
+The memory is explicit: ``state, out = step(config, state, t, measured)``; arrays have one
+row per robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple, TypeVar
+
+import numpy as np
+
+from formtrack._types import BoolArray, FloatArray
+from formtrack.estimators import filter_step, initial_filter_state
+from formtrack.formation import Formation
+from formtrack.laws import Law, control
+from formtrack.models import RobotModel, UnicycleModel
+from formtrack.paths import Path
+from formtrack.safety import Avoidance, avoidance
+
+_A = TypeVar("_A", bound=np.ndarray)
+
+
+def _constant(a: _A) -> _A:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerConfig:
+    """What the controller runs.
+
+    Parameters
+    ----------
+    formation, path, law : the system
+    model : the robots' kinematics and actuators (point robots or unicycles)
+    period : the nominal sampling period (s), the filters' first step
+    avoidance : the reactive avoidance term (radius 0: off)
+    comm_delay_steps : age of gamma2's communicated neighbour velocities (samples)
+    """
+
+    formation: Formation
+    path: Path
+    law: Law
+    model: RobotModel
+    period: float
+    avoidance: Avoidance = field(default_factory=Avoidance)
+    comm_delay_steps: int = 0
+
+    # What every sample needs and no sample changes, worked out once.
+
+    @cached_property
+    def estimated(self) -> BoolArray:
+        """``(n,)`` robots whose velocity the law estimates."""
+        return _constant(self.law.estimated_robots(self.formation))
+
+    @cached_property
+    def estimates_robots(self) -> bool:
+        """True when the law estimates some robot's velocity."""
+        return bool(self.estimated.any())
+
+    @cached_property
+    def nobody(self) -> BoolArray:
+        """Read-only ``(n,)`` False: no robot selected."""
+        return _constant(np.zeros(self.formation.n, dtype=bool))
+
+    @cached_property
+    def tau(self) -> float:
+        """The filters' time constant (s; 0 with exact velocities)."""
+        return float(self.law.tau) if self.law.approximate and self.law.tau is not None else 0.0
+
+    @cached_property
+    def shares_estimates(self) -> bool:
+        """True when the law feeds forward the parents' estimated velocities (gamma2)."""
+        return self.law.name == "gamma2" and self.law.approximate
+
+    @cached_property
+    def shares_commands(self) -> bool:
+        """True when gamma2 with exact velocities reads its parents' delayed commands."""
+        return self.law.name == "gamma2" and not self.law.approximate and self.comm_delay_steps > 0
+
+    @cached_property
+    def no_estimate(self) -> tuple[FloatArray, FloatArray]:
+        """Read-only NaN ``phi (n, 2)`` and ``phi_m (2,)``: no velocity estimated."""
+        n = self.formation.n
+        return _constant(np.full((n, 2), np.nan)), _constant(np.full(2, np.nan))
+
+
+class ControllerState(NamedTuple):
+    """The controller's memory between samples.
+
+    Parameters
+    ----------
+    eta : (e, 2) filter states of the robots whose velocity the law estimates (m)
+    eta_m : (2,) filter state of the path (m)
+    last_t : time of the last sample used (s)
+    measured : (n, d) the last measured states (positions, or poses ``[x, y, theta]``)
+    command : (n, 2) the last commands (``u`` of point robots, ``[v, w]`` of unicycles)
+    shared : gamma2's communication line, oldest first: the last ``comm_delay_steps + 1``
+        estimates phi (approximate) or ``comm_delay_steps`` commands (exact), (n, 2) each;
+        empty without a delay
+    """
+
+    eta: FloatArray
+    eta_m: FloatArray
+    last_t: float
+    measured: FloatArray
+    command: FloatArray
+    shared: tuple[FloatArray, ...] = ()
+
+
+class ControllerOutput(NamedTuple):
+    """One sample's result.
+
+    Parameters
+    ----------
+    command : (n, 2) the actuator command (``u`` of point robots, m/s; ``[v, w]`` of
+        unicycles after the wheel limit and quantisation, m/s and rad/s)
+    wheels : (n, 2) unicycles' wheel speeds ``[w_r, w_l]`` that realise it (rad/s, the
+        model's own, not converted back from the command); None for point robots
+    u_bar : (n, 2) the velocity of the controlled points asked for: law plus avoidance (m/s)
+    phi : (n, 2) velocity estimates (NaN where none), phi_m : (2,) the path's (m/s)
+    saturated : (n,) robots whose wheels were scaled to the limit
+    """
+
+    command: FloatArray
+    wheels: FloatArray | None
+    u_bar: FloatArray
+    phi: FloatArray
+    phi_m: FloatArray
+    saturated: BoolArray
+
+
+def initial_state(config: ControllerConfig, t: float, measured: FloatArray) -> ControllerState:
+    """The state before the first sample, at time ``t`` (s) with the robots at ``measured``."""
+    z = config.model.outputs(measured)
+    return ControllerState(
+        eta=initial_filter_state(z[config.estimated], config.law.filter_init),
+        eta_m=initial_filter_state(config.path.jet(t)[0], config.law.filter_init),
+        last_t=t - config.period,
+        measured=np.array(measured, dtype=np.float64),
+        command=np.zeros((measured.shape[0], 2)),
+    )
+
+
+def step(
+    config: ControllerConfig,
+    state: ControllerState,
+    t: float,
+    measured: FloatArray,
+    reference: tuple[FloatArray, FloatArray] | None = None,
+) -> tuple[ControllerState, ControllerOutput]:
+    """One sample: the states ``measured (n, d)`` taken at time ``t`` (s).
+
+    Parameters
+    ----------
+    config, state : the controller and its memory
+    t : the sample's time (s)
+    measured : (n, d) measured states (finite rows)
+    reference : the path's ``(m (2,), dm/dt (2,))`` at ``t`` if the caller has them
+        (default: ``config.path.jet(t)``)
+
+    Returns
+    -------
+    state, out : the memory for the next sample and this sample's result
+    """
+    law, model = config.law, config.model
+    if reference is None:
+        m, dm, _ = config.path.jet(t)
+    else:
+        m, dm = reference
+    z = model.outputs(measured)
+    eta, eta_m = state.eta, state.eta_m
+    if law.approximate:
+        elapsed = t - state.last_t
+        eta_m, phi_m = filter_step(eta_m, m, elapsed, config.tau)
+        phi = config.no_estimate[0].copy()
+        if config.estimates_robots:
+            est = config.estimated
+            eta, phi_est = filter_step(eta, z[est], elapsed, config.tau)
+            phi[est] = phi_est
+        v_path = phi_m
+    else:
+        phi, phi_m = config.no_estimate
+        v_path = dm
+    shared, v_robots = _neighbour_velocities(config, state.shared, phi)
+    u_bar = control(law, config.formation, z, m, v_path, v_robots)
+    if config.shares_commands:
+        shared = (*shared, u_bar)[-config.comm_delay_steps :]
+    # Always added (zeros when off): u + 0.0 also keeps -0.0 out of the commands.
+    a = config.avoidance
+    u_bar = u_bar + avoidance(z, a.radius, a.gain)
+    if isinstance(model, UnicycleModel):
+        command, wheels, saturated = model.command_wheels(measured, u_bar)
+    else:
+        wheels = None
+        command, saturated = model.command(measured, u_bar)
+    new = ControllerState(eta, eta_m, t, measured, command, shared)
+    return new, ControllerOutput(command, wheels, u_bar, phi, phi_m, saturated)
+
+
+def _neighbour_velocities(
+    config: ControllerConfig, shared: tuple[FloatArray, ...], phi: FloatArray
+) -> tuple[tuple[FloatArray, ...], FloatArray | None]:
+    """gamma2's communication line after this sample, and the velocities ``(n, 2)`` it reads
+    (None: gamma2 with exact velocities and no delay solves the commands down the tree, and
+    the other laws read none)."""
+    delay = config.comm_delay_steps
+    if config.shares_estimates:
+        if delay == 0:  # the estimates of the robots followed; the others' NaN rows go unread
+            return shared, phi
+        shared = (*shared, np.nan_to_num(phi))[-(delay + 1) :]
+        return shared, shared[0]
+    if config.shares_commands:  # the oldest command kept; zeros before the first sample
+        return shared, shared[0] if shared else np.zeros((config.formation.n, 2))
+    return shared, None
