@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from formtrack.errors import FormtrackError, LawError
 from formtrack.estimators import (
     dirty_derivative,
     initial_filter_state,
@@ -120,7 +121,7 @@ def test_none_law_has_no_follower_feedforward(params, offsets, chain5, velocitie
 def test_gamma2_approximate_needs_estimates(params, chain5, rng):
     z, m, _, _, phi_m = _state(rng, params.n)
     law = Law("gamma2", "approximate", params.k, params.km, params.tau)
-    with pytest.raises(ValueError):
+    with pytest.raises(LawError, match="gamma2 with approximate velocities needs v_robots"):
         control(law, chain5, z, m, phi_m)
 
 
@@ -172,12 +173,19 @@ def test_gamma2_exact_on_a_tree(params, rng):
 
 
 def test_law_validation_and_helpers(params, chain5):
-    with pytest.raises(ValueError):
+    with pytest.raises(LawError, match=r"approximate velocities need tau > 0, got None"):
         Law("gamma1", "approximate", params.k, params.km, None)
-    with pytest.raises(ValueError):
+    with pytest.raises(LawError, match=r"need tau > 0, got 0\.0"):
         Law("gamma2", "approximate", params.k, params.km, 0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(LawError, match=r"need tau > 0, got -0\.3"):
         Law("gamma2", "approximate", params.k, params.km, -0.3)
+    with pytest.raises(LawError, match=r"law must be one of gamma1, gamma2, none, got 'gamma3'"):
+        Law("gamma3", "exact", params.k, params.km)  # type: ignore[arg-type]
+    with pytest.raises(LawError, match=r"velocities must be 'exact' or 'approximate', got 'fast'"):
+        Law("gamma1", "fast", params.k, params.km)  # type: ignore[arg-type]
+    with pytest.raises(LawError, match=r"gains must be > 0, got k=-1\.7, km=0\.6"):
+        Law("gamma1", "exact", -1.7, 0.6)
+    assert issubclass(LawError, FormtrackError) and issubclass(LawError, ValueError)
     law = Law("gamma2", "approximate", params.k, params.km, params.tau)
     np.testing.assert_array_equal(law.gains(chain5), [1.7, 1.7, 1.7, 1.7, 0.6])
     # gamma2-approximate estimates the velocity of every robot someone follows: R_2..R_5

@@ -20,6 +20,15 @@ class ScenarioError(FormtrackError, ValueError):
     """
 
 
+class LawError(FormtrackError, ValueError):
+    """A control law was built with a bad name, velocity mode, gain or filter constant, or
+    evaluated without the velocities it needs.
+
+    The message names the parameter, the rule and the value, e.g.
+    ``approximate velocities need tau > 0, got -0.3``.
+    """
+
+
 class SafetyStop(FormtrackError):
     """A safety rule stopped a run (watchdog, boundary, collision)."""
 

@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 
 from formtrack._types import BoolArray, FloatArray
+from formtrack.errors import LawError
 from formtrack.estimators import FilterInit
 from formtrack.formation import Formation
 
@@ -43,6 +44,12 @@ class Law:
     km : leader gain (1/s), > 0
     tau : filter time constant (s), > 0; required for approximate velocities
     filter_init : {"zero", "measured"}, the filters' initial state
+
+    Raises
+    ------
+    LawError
+        An unknown name or velocity mode, a gain that is not > 0, or approximate velocities
+        without a tau > 0.
     """
 
     name: LawName
@@ -54,15 +61,15 @@ class Law:
 
     def __post_init__(self) -> None:
         if self.name not in LAWS:
-            raise ValueError(f"law must be one of {', '.join(LAWS)}, got {self.name!r}")
+            raise LawError(f"law must be one of {', '.join(LAWS)}, got {self.name!r}")
         if self.velocities not in ("exact", "approximate"):
-            raise ValueError(
+            raise LawError(
                 f"velocities must be 'exact' or 'approximate', got {self.velocities!r}"
             )
         if not (self.k > 0 and self.km > 0):
-            raise ValueError(f"gains must be > 0, got k={self.k}, km={self.km}")
+            raise LawError(f"gains must be > 0, got k={self.k}, km={self.km}")
         if self.approximate and (self.tau is None or not self.tau > 0):
-            raise ValueError(f"approximate velocities need tau > 0, got {self.tau}")
+            raise LawError(f"approximate velocities need tau > 0, got {self.tau}")
 
     @property
     def approximate(self) -> bool:
@@ -134,7 +141,7 @@ def control(
     u[..., formation.leader, :] += v_path
     if law.name == "gamma2":
         if law.approximate:
-            raise ValueError("gamma2 with approximate velocities needs v_robots")
+            raise LawError("gamma2 with approximate velocities needs v_robots")
         return formation.accumulate(u)
     return u
 
