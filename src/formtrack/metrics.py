@@ -25,8 +25,10 @@ import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
 from formtrack.geometry import fleet_norm, row_norms
+from formtrack.safety import PAIRWISE_MAX_ROBOTS
 
-#: Fraction of the horizon after which the steady state is measured.
+#: Fraction of the horizon after which the steady state is measured: the one definition of the
+#: window (the compiled engine's accumulators and ``formtrack analyze`` read it).
 STEADY_STATE_FROM = 0.75
 
 
@@ -102,8 +104,6 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     )
 
 
-#: Up to this many robots the distances are taken pair by pair (vectorised); above, by k-d tree.
-_PAIRWISE_MAX_N = 64
 
 
 def _grid_min_distance(positions: FloatArray) -> float:
@@ -111,7 +111,7 @@ def _grid_min_distance(positions: FloatArray) -> float:
     T, n, _ = positions.shape
     if n < 2:
         return float("inf")
-    if n > _PAIRWISE_MAX_N:  # a k-d tree per row: O(n log n), not O(n^2)
+    if n > PAIRWISE_MAX_ROBOTS:  # a k-d tree per row: O(n log n), not O(n^2)
         from scipy.spatial import cKDTree
 
         rows = (cKDTree(p).query(p, k=2)[0][:, 1].min() for p in positions)

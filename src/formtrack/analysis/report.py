@@ -36,12 +36,9 @@ from formtrack.analysis.spectrum import (
 from formtrack.analysis.string_stability import chain_gains
 from formtrack.formation import Formation
 from formtrack.laws import Law
+from formtrack.metrics import STEADY_STATE_FROM
 from formtrack.paths import Circle
 from formtrack.scenario import Scenario
-
-#: Fraction of the horizon after which a simulation is in steady state (as ``metrics``).
-LATE_FRACTION = 0.75
-
 
 #: Above this many states (one axis) the dense ``O(N^3)`` numerical cross-checks are skipped.
 NUMERICAL_CHECK_MAX_STATES = 400
@@ -298,7 +295,7 @@ def simulated_quantities(traj: Trajectory, scenario: Scenario) -> dict[str, Any]
         poly-harmonic form or when too short).
     """
     t = traj.t
-    late = t >= t[0] + LATE_FRACTION * (t[-1] - t[0])
+    late = t >= t[0] + STEADY_STATE_FROM * (t[-1] - t[0])
     e_norm = np.linalg.norm(traj.errors, axis=-1)
     out: dict[str, Any] = {"steady_state_amplitude": _floats(e_norm[late].max(axis=0))}
     out["delta_amplitude"] = None

@@ -20,7 +20,9 @@ from functools import cache
 import numpy as np
 
 from formtrack._types import FloatArray, IntArray
+from formtrack.scenario.live import LiveSafetySpec
 
+_DEFAULTS = LiveSafetySpec()
 _SUM = np.add.reduce  # ufunc reductions: ndarray.min() and friends have Python wrappers
 _MIN = np.minimum.reduce
 
@@ -39,13 +41,16 @@ class SafetyLimits:
     arena : (2, 2) ``[[xmin, ymin], [xmax, ymax]]`` (m) that rear marks and controlled points
         must stay in, or None
     min_distance : two robots' axle midpoints closer than this stop the run (m; 0: off)
+
+    The defaults are those of a scenario's ``live.safety``
+    (:class:`~formtrack.scenario.live.LiveSafetySpec`, their one home).
     """
 
-    watchdog_timeout: float = 0.25
-    stall_timeout: float = 0.25
-    first_frame_timeout: float = 3.0
+    watchdog_timeout: float = _DEFAULTS.watchdog_timeout
+    stall_timeout: float = _DEFAULTS.stall_timeout
+    first_frame_timeout: float = _DEFAULTS.first_frame_timeout
     arena: FloatArray | None = None
-    min_distance: float = 0.0
+    min_distance: float = _DEFAULTS.min_distance
 
 
 def check_frame(

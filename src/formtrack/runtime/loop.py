@@ -38,18 +38,29 @@ from formtrack.runtime.guard import SafetyLimits, StallWatchdog, check_frame
 from formtrack.runtime.interfaces import PoseSource, RobotLink
 from formtrack.runtime.runlog import RunLog
 from formtrack.safety import min_distance
+from formtrack.scenario.live import DeadlinesSpec, LiveSpec
 
 _SUM = np.add.reduce  # a ufunc reduction: ndarray.sum() has a Python wrapper
 
 
 @dataclass(frozen=True)
 class Deadlines:
-    """Per-frame budgets (s): tracking, control (estimate, law, safety), sending, total."""
+    """Per-frame budgets in seconds: tracking, control (estimate, law, safety), sending, total.
 
-    track: float = 0.002
-    control: float = 0.001
-    send: float = 0.002
-    total: float = 0.004
+    A scenario's ``live.deadlines`` states them in milliseconds; :meth:`from_spec` is the one
+    conversion.
+    """
+
+    track: float
+    control: float
+    send: float
+    total: float
+
+    @classmethod
+    def from_spec(cls, spec: DeadlinesSpec | None = None) -> Deadlines:
+        """The budgets of ``live.deadlines`` (ms; default: its defaults) in seconds."""
+        d = DeadlinesSpec() if spec is None else spec
+        return cls(d.track_ms / 1e3, d.control_ms / 1e3, d.send_ms / 1e3, d.total_ms / 1e3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,8 +80,8 @@ class LoopSettings:
 
     duration: float
     limits: SafetyLimits = field(default_factory=SafetyLimits)
-    deadlines: Deadlines = field(default_factory=Deadlines)
-    flush_interval: float = 0.2
+    deadlines: Deadlines = field(default_factory=Deadlines.from_spec)
+    flush_interval: float = LiveSpec.model_fields["log_flush"].default
     start_timeout: float = 1.0
     priority: int | None = None
 

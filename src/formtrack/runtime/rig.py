@@ -85,7 +85,7 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
 def loop_settings(scenario: Scenario, duration: float | None = None) -> LoopSettings:
     """Duration (default ``simulation.t_final``), limits and deadlines of ``live``."""
     live = live_spec(scenario)
-    s, d = live.safety, live.deadlines
+    s = live.safety
     return LoopSettings(
         duration=scenario.simulation.t_final if duration is None else duration,
         limits=SafetyLimits(
@@ -95,11 +95,9 @@ def loop_settings(scenario: Scenario, duration: float | None = None) -> LoopSett
             arena=None if s.arena is None else np.asarray(s.arena, dtype=np.float64),
             min_distance=s.min_distance,
         ),
-        deadlines=Deadlines(
-            d.track_ms / 1e3, d.control_ms / 1e3, d.send_ms / 1e3, d.total_ms / 1e3
-        ),
+        deadlines=Deadlines.from_spec(live.deadlines),
         flush_interval=live.log_flush,
-        start_timeout=max(1.0, s.watchdog_timeout),
+        start_timeout=max(LoopSettings.start_timeout, s.watchdog_timeout),
     )
 
 

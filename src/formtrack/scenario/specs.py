@@ -6,6 +6,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from formtrack.safety import AVOIDANCE_GAIN
+
 Num = Annotated[float, Field(strict=True)]
 Positive = Annotated[float, Field(strict=True, gt=0)]
 NonNegative = Annotated[float, Field(strict=True, ge=0)]
@@ -165,4 +167,4 @@ class SafetySpec(_Spec):
     """``safety``: the reactive inter-robot avoidance term (off when the radius is 0)."""
 
     avoidance_radius: NonNegative = 0.0
-    avoidance_gain: Positive = 0.05
+    avoidance_gain: Positive = AVOIDANCE_GAIN

@@ -33,10 +33,12 @@ from formtrack._types import BoolArray, FloatArray, IntArray
 from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.camera.marks import Measured, find_blobs, measure
 from formtrack.runtime.interfaces import UInt8Array
+from formtrack.scenario.live import TrackerSpec
 
 #: Largest speed a robot's marks can move (m/s): the Create's 0.5 m/s.
 MAX_SPEED = 0.5
 _BIG = 1e9
+_SPEC = TrackerSpec()  # the defaults' one home: a scenario's live.tracker
 # ufunc reductions: ndarray.all() and friends go through a Python wrapper first
 _ALL = np.logical_and.reduce
 _ANY = np.logical_or.reduce
@@ -64,12 +66,12 @@ class TrackerParams:
     """
 
     offset: float
-    rear_diameter: float = 0.06
-    front_diameter: float = 0.04
-    threshold: int = 100
-    pair_tolerance: float = 0.3
-    gate: float = 0.05
-    acquire_gate: float = 0.3
+    rear_diameter: float = _SPEC.rear_diameter
+    front_diameter: float = _SPEC.front_diameter
+    threshold: int = _SPEC.threshold
+    pair_tolerance: float = _SPEC.pair_tolerance
+    gate: float = _SPEC.gate
+    acquire_gate: float = _SPEC.acquire_gate
     max_step: float = 0.01
 
 

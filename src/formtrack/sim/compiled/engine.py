@@ -38,6 +38,7 @@ import numpy.typing as npt
 from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.laws import Law
+from formtrack.metrics import STEADY_STATE_FROM  # the steady-state window's one home
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
 from formtrack.scenario import Scenario
@@ -46,9 +47,6 @@ from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
 
-#: Fraction of the horizon after which the steady-state amplitude is measured (the value of
-#: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
-STEADY_STATE_FROM = 0.75
 #: Up to this many robots the distance check at every sample goes pair by pair.
 PAIRS_MAX_N = 16
 #: Samples between distance checks for larger fleets.
