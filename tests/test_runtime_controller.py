@@ -14,10 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formtrack.runtime.camera.tracker import TrackerParams
 from formtrack.runtime.controller import initial_state, step
 from formtrack.runtime.guard import SafetyLimits, check_frame
-from formtrack.runtime.rig import controller_config
+from formtrack.runtime.loop import Deadlines, LoopSettings
+from formtrack.runtime.rig import controller_config, loop_settings
+from formtrack.safety import AVOIDANCE_GAIN
 from formtrack.scenario import load_scenario
+from formtrack.scenario.live import TrackerSpec
 
 
 @pytest.mark.parametrize(
@@ -111,3 +115,21 @@ def test_the_test_bed_runs_on_a_cpu_the_loop_does_not_use(tmp_path: Path) -> Non
         assert split_cpus() is None
     finally:
         os.sched_setaffinity(0, before)
+
+
+def test_the_live_defaults_are_the_scenario_specs() -> None:
+    # One home for each default: a scenario with no live section runs with the code defaults.
+    s = load_scenario("paper-exp1-sampled")
+    assert s.live is None
+    planned = loop_settings(s, 2.0)
+    plain = LoopSettings(duration=2.0)
+    assert planned.deadlines == plain.deadlines == Deadlines(0.002, 0.001, 0.002, 0.004)
+    assert planned.flush_interval == plain.flush_interval
+    for name in ("watchdog_timeout", "stall_timeout", "first_frame_timeout", "min_distance"):
+        assert getattr(planned.limits, name) == getattr(plain.limits, name), name
+    assert plain.limits.min_distance == 0.35
+    spec = TrackerSpec()
+    params = TrackerParams(offset=0.12)
+    for name in ("rear_diameter", "front_diameter", "threshold", "pair_tolerance", "gate"):
+        assert getattr(params, name) == getattr(spec, name), name
+    assert controller_config(s).avoidance.gain == s.safety.avoidance_gain == AVOIDANCE_GAIN

@@ -63,9 +63,7 @@ class Law:
         if self.name not in LAWS:
             raise LawError(f"law must be one of {', '.join(LAWS)}, got {self.name!r}")
         if self.velocities not in ("exact", "approximate"):
-            raise LawError(
-                f"velocities must be 'exact' or 'approximate', got {self.velocities!r}"
-            )
+            raise LawError(f"velocities must be 'exact' or 'approximate', got {self.velocities!r}")
         if not (self.k > 0 and self.km > 0):
             raise LawError(f"gains must be > 0, got k={self.k}, km={self.km}")
         if self.approximate and (self.tau is None or not self.tau > 0):

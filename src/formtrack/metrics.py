@@ -104,8 +104,6 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     )
 
 
-
-
 def _grid_min_distance(positions: FloatArray) -> float:
     """Smallest inter-robot distance over the samples of ``positions (T, n, 2)``."""
     T, n, _ = positions.shape
