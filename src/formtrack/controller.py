@@ -204,9 +204,9 @@ def step(
     u_bar = control(law, config.formation, z, m, v_path, v_robots)
     if config.shares_commands:
         shared = (*shared, u_bar)[-config.comm_delay_steps :]
-    # Always added (zeros when off): u + 0.0 also keeps -0.0 out of the commands.
+    # Off, the term is zero: adding 0.0 still turns -0.0 into 0.0, as adding the term did.
     a = config.avoidance
-    u_bar = u_bar + avoidance(z, a.radius, a.gain)
+    u_bar = u_bar + (avoidance(z, a.radius, a.gain) if a.radius > 0 else 0.0)
     if isinstance(model, UnicycleModel):
         command, wheels, saturated = model.command_wheels(measured, u_bar)
     else:
