@@ -12,10 +12,10 @@ from formtrack.laws import Law
 from formtrack.metrics import compute_metrics
 from formtrack.models import UnicycleModel, controlled_point
 from formtrack.paths import Circle, Line
-from formtrack.safety import avoidance, min_distance
+from formtrack.safety import Avoidance, avoidance, min_distance
 from formtrack.sensing import Sensing
 from formtrack.sim import simulate_continuous
-from formtrack.sim.sampled import Avoidance, simulate_sampled
+from formtrack.sim.sampled import simulate_sampled
 
 FORMATION = Formation.chain(np.array([[0.6, 0.1], [-0.4, 0.5], [0.3, -0.7], [0.5, 0.2]]))
 PATH = Circle(np.array([0.4, -0.2]), 1.3, 0.37, 0.4)
