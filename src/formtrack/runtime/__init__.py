@@ -17,8 +17,9 @@ Hardware sits behind small interfaces (:mod:`formtrack.runtime.interfaces`), eac
 
 Subpackages: ``camera/`` (seeing), ``robots/`` (driving), ``emulation/`` (the fake hardware);
 the loop, its clock, safety guard, logs and the rig that assembles a run sit at this level.
-The loop itself (:mod:`formtrack.runtime.loop`) runs the per-frame pipeline of the sampled
-engine (:mod:`formtrack.runtime.controller`) with the same law and filter code.
+The loop itself (:mod:`formtrack.runtime.loop`) runs the sampled engine's own per-sample
+controller (:mod:`formtrack.controller`, through :mod:`formtrack.runtime.controller`, which
+adds the robots the camera missed).
 
 Nothing here imports :mod:`formtrack.sim` (the pre-flight check that simulates a planned run
 lives in :mod:`formtrack.workflows.preflight`). OpenCV and pyserial are the optional ``live``
