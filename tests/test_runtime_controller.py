@@ -14,10 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formtrack.runtime.camera.tracker import TrackerParams
 from formtrack.runtime.controller import initial_state, step
 from formtrack.runtime.guard import SafetyLimits, check_frame
-from formtrack.runtime.rig import controller_config
+from formtrack.runtime.loop import Deadlines, LoopSettings
+from formtrack.runtime.rig import controller_config, loop_settings
+from formtrack.safety import AVOIDANCE_GAIN
 from formtrack.scenario import load_scenario
+from formtrack.scenario.live import TrackerSpec
 
 
 @pytest.mark.parametrize(
@@ -36,7 +40,7 @@ def test_a_robot_not_seen_keeps_its_pose_for_the_others_and_its_last_command(nam
     held_state, held = step(cfg, state, 0.016, hidden)
     # the same frame with robot 2 at its last measured pose: what the others were given
     stand_in = moved.copy()
-    stand_in[1] = state.poses[1]
+    stand_in[1] = state.measured[1]
     full_state, full = step(cfg, state, 0.016, stand_in)
     others = [0, 2]
     np.testing.assert_array_equal(held.command[others], full.command[others])
@@ -44,7 +48,7 @@ def test_a_robot_not_seen_keeps_its_pose_for_the_others_and_its_last_command(nam
     np.testing.assert_array_equal(held.u_bar, full.u_bar)
     np.testing.assert_array_equal(held.command[1], first.command[1])
     np.testing.assert_array_equal(held.held, [False, True, False])
-    np.testing.assert_array_equal(held_state.poses, full_state.poses)
+    np.testing.assert_array_equal(held_state.measured, full_state.measured)
     np.testing.assert_array_equal(held_state.eta, full_state.eta)
     # the wheel speeds sent are the model's own; a held robot's are those of its command
     np.testing.assert_allclose(held.wheels[1], first.wheels[1], rtol=0, atol=1e-12)
@@ -111,3 +115,21 @@ def test_the_test_bed_runs_on_a_cpu_the_loop_does_not_use(tmp_path: Path) -> Non
         assert split_cpus() is None
     finally:
         os.sched_setaffinity(0, before)
+
+
+def test_the_live_defaults_are_the_scenario_specs() -> None:
+    # One home for each default: a scenario with no live section runs with the code defaults.
+    s = load_scenario("paper-exp1-sampled")
+    assert s.live is None
+    planned = loop_settings(s, 2.0)
+    plain = LoopSettings(duration=2.0)
+    assert planned.deadlines == plain.deadlines == Deadlines(0.002, 0.001, 0.002, 0.004)
+    assert planned.flush_interval == plain.flush_interval
+    for name in ("watchdog_timeout", "stall_timeout", "first_frame_timeout", "min_distance"):
+        assert getattr(planned.limits, name) == getattr(plain.limits, name), name
+    assert plain.limits.min_distance == 0.35
+    spec = TrackerSpec()
+    params = TrackerParams(offset=0.12)
+    for name in ("rear_diameter", "front_diameter", "threshold", "pair_tolerance", "gate"):
+        assert getattr(params, name) == getattr(spec, name), name
+    assert controller_config(s).avoidance.gain == s.safety.avoidance_gain == AVOIDANCE_GAIN

@@ -45,6 +45,7 @@ from formtrack.runtime.process import (
 from formtrack.runtime.record import Record, record_trajectory
 from formtrack.runtime.runlog import RunLog
 from formtrack.runtime.timing import Deadlines, record_timing
+from formtrack.scenario.live import LiveSpec
 
 __all__ = [
     "Deadlines",
@@ -78,8 +79,8 @@ class LoopSettings:
 
     duration: float
     limits: SafetyLimits = field(default_factory=SafetyLimits)
-    deadlines: Deadlines = field(default_factory=Deadlines)
-    flush_interval: float = 0.2
+    deadlines: Deadlines = field(default_factory=Deadlines.from_spec)
+    flush_interval: float = LiveSpec.model_fields["log_flush"].default
     start_timeout: float = 1.0
     priority: int | None = None
 
@@ -320,7 +321,7 @@ def _loop(
         stages = np.array([info.capture_s, info.track_s, control_s, send_s])
         miss = dl.missed(info.track_s, control_s, send_s, latency)
         rec.t.append(t)
-        rec.poses.append(state.poses.copy())
+        rec.poses.append(state.measured.copy())
         rec.seen.append(seen)
         rec.command.append(out.command)
         rec.phi.append(out.phi)

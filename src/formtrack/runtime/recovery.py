@@ -208,7 +208,7 @@ def _replay(config: ControllerConfig, logs: _Logs) -> tuple[Record, float]:
             command = out.command
         mismatch = max(mismatch, float(np.abs(command - out.command).max()))
         rec.t.append(t)
-        rec.poses.append(state.poses.copy())
+        rec.poses.append(state.measured.copy())
         rec.seen.append(seen)
         rec.command.append(command)
         rec.phi.append(out.phi)

@@ -40,6 +40,7 @@ from formtrack.runtime.loop import LoopSettings
 from formtrack.runtime.robots.serial_link import SerialFleet
 from formtrack.runtime.source import CameraPoseSource
 from formtrack.runtime.timing import Deadlines
+from formtrack.safety import Avoidance
 from formtrack.scenario import LiveSpec, Scenario, UnicycleRobotsSpec
 
 #: Margin around the planned run that the emulated camera also films (m).
@@ -78,16 +79,15 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
         path=scenario.build_path(),
         law=scenario.build_law(),
         model=live_model(scenario),
-        avoidance_radius=scenario.safety.avoidance_radius,
-        avoidance_gain=scenario.safety.avoidance_gain,
         period=1.0 / frame_rate(scenario),
+        avoidance=Avoidance(scenario.safety.avoidance_radius, scenario.safety.avoidance_gain),
     )
 
 
 def loop_settings(scenario: Scenario, duration: float | None = None) -> LoopSettings:
     """Duration (default ``simulation.t_final``), limits and deadlines of ``live``."""
     live = live_spec(scenario)
-    s, d = live.safety, live.deadlines
+    s = live.safety
     return LoopSettings(
         duration=scenario.simulation.t_final if duration is None else duration,
         limits=SafetyLimits(
@@ -97,11 +97,9 @@ def loop_settings(scenario: Scenario, duration: float | None = None) -> LoopSett
             arena=None if s.arena is None else np.asarray(s.arena, dtype=np.float64),
             min_distance=s.min_distance,
         ),
-        deadlines=Deadlines(
-            d.track_ms / 1e3, d.control_ms / 1e3, d.send_ms / 1e3, d.total_ms / 1e3
-        ),
+        deadlines=Deadlines.from_spec(live.deadlines),
         flush_interval=live.log_flush,
-        start_timeout=max(1.0, s.watchdog_timeout),
+        start_timeout=max(LoopSettings.start_timeout, s.watchdog_timeout),
     )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from formtrack._types import FloatArray
 from formtrack.runtime.record import Record
+from formtrack.scenario.live import DeadlinesSpec
 
 #: The stages timed in every frame, in the order of ``Record.stages`` columns.
 STAGES = ("capture", "track", "control", "send")
@@ -22,12 +23,22 @@ STAGES = ("capture", "track", "control", "send")
 
 @dataclass(frozen=True)
 class Deadlines:
-    """Per-frame budgets (s): tracking, control (estimate, law, safety), sending, total."""
+    """Per-frame budgets in seconds: tracking, control (estimate, law, safety), sending, total.
 
-    track: float = 0.002
-    control: float = 0.001
-    send: float = 0.002
-    total: float = 0.004
+    A scenario's ``live.deadlines`` states them in milliseconds; :meth:`from_spec` is the one
+    conversion.
+    """
+
+    track: float
+    control: float
+    send: float
+    total: float
+
+    @classmethod
+    def from_spec(cls, spec: DeadlinesSpec | None = None) -> Deadlines:
+        """The budgets of ``live.deadlines`` (ms; default: its defaults) in seconds."""
+        d = DeadlinesSpec() if spec is None else spec
+        return cls(d.track_ms / 1e3, d.control_ms / 1e3, d.send_ms / 1e3, d.total_ms / 1e3)
 
     def missed(self, track_s: float, control_s: float, send_s: float, latency_s: float) -> bool:
         """True when a stage (or the whole frame) took longer than its budget (all in s)."""
