@@ -96,5 +96,5 @@ def save_sweep_figure(
     path: Path,
 ) -> Path:
     """Draw :func:`figure_sweep` and save it as a PNG at ``path``; returns ``path``."""
-    figure_sweep(names, values, metrics).savefig(path, dpi=120)
+    figure_sweep(names, values, metrics).savefig(path, dpi=120, format="png")
     return path
