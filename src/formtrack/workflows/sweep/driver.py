@@ -146,11 +146,18 @@ def _run_chunks(
 ) -> int:
     """Run the chunks that are not verified on disk; returns how many ran."""
     nchunks = math.ceil(total / size)
-    todo = [i for i in range(nchunks) if not store.verified(i, len(_chunk(i, size, total)))]
+    # Only chunks the manifest records can be kept: look at those, not at every chunk.
+    kept = {
+        i
+        for i in map(int, filter(str.isdigit, store.chunks))
+        if i < nchunks and store.verified(i, len(_chunk(i, size, total)))
+    }
+    store.chunks = {str(i): store.chunks[str(i)] for i in sorted(kept)}
     header = [*(p.path for p in params), *RESULT_COLUMNS]
-    done = total - sum(len(_chunk(i, size, total)) for i in todo)
+    done = sum(len(_chunk(i, size, total)) for i in kept)
     if progress is not None:
         progress(done, total)
+    todo = (i for i in range(nchunks) if i not in kept)
     jobs = ((i, chunk_variants(base, params, _chunk(i, size, total))) for i in todo)
     save_every = max(1, nchunks // MANIFEST_WRITES)
     try:
@@ -166,7 +173,7 @@ def _run_chunks(
             f"{exc}; {done} of {total} variants are kept in {store.folder}: run the same sweep "
             "again to resume"
         ) from None
-    return len(todo)
+    return nchunks - len(kept)
 
 
 def _write_results(

@@ -38,7 +38,9 @@ CONNECT_TIMEOUT_S = 10.0
 Job = tuple[int, list[dict[str, Any]]]
 Rows = list[list[float]]
 
-_ADDRESS = re.compile(r"^(?:(tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]]+(?::[0-9]+)?(/\S*)?$")
+_ADDRESS = re.compile(
+    r"^(?:(tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]]+(?::[0-9]+)?(/\S*)?$"
+)
 
 
 class SweepAborted(FormtrackError):
@@ -100,13 +102,15 @@ def _ignore_sigint() -> None:
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    pool.shutdown(wait=False, cancel_futures=True)
-    # The executor has no public way to end running tasks; its process table is stable API
-    # in CPython 3.9-3.13 (typeshed types it). Terminate so that a Ctrl-C stops at once.
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+    # The executor has no public way to end running tasks; its process table is stable in
+    # CPython 3.9-3.13 (typeshed types it). Take it before shutdown() drops it, terminate the
+    # workers so that a Ctrl-C stops at once, then let the executor reap them.
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
         proc.terminate()
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+    for proc in procs:
         proc.join(5.0)
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 class LocalScheduler:
@@ -150,8 +154,10 @@ class LocalScheduler:
                         ) from None
                     yield index, rows
                 submit(len(done))
-        finally:
+        except BaseException:  # Ctrl-C, a dead worker, or the caller stopped early
             _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
 
     def close(self) -> None:
         """Nothing held between runs."""
