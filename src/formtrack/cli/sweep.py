@@ -28,10 +28,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     params = [parse_param(p) for p in args.param]
     out = args.out if args.out is not None else Path("sweeps") / (scenario.name or "sweep")
     bar: Any = tqdm(desc="sweep", unit="variant", disable=None, leave=False, delay=1.0)
-    counts = [0, 0]
 
     def update(done: int, total: int) -> None:
-        counts[:] = [done, total]
         bar.total = total
         bar.update(done - bar.n)
 
@@ -47,15 +45,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             plot=not args.no_plot,
             progress=update,
         )
-    except KeyboardInterrupt:  # the pool's workers ignore SIGINT: this is the one line
+    except KeyboardInterrupt as exc:  # the pool's workers ignore SIGINT: this is the one line
         bar.close()
-        kept = (
-            f"{counts[0]} of {counts[1]} variants are kept in {out}: run the same sweep again "
-            "to resume"
-            if counts[0]
-            else "nothing was kept"
-        )
-        print(f"formtrack: interrupted; {kept}", file=sys.stderr)
+        print(f"formtrack: {str(exc) or 'interrupted'}", file=sys.stderr)
         return 130
     finally:
         bar.close()

@@ -33,7 +33,12 @@ from formtrack.workflows.sweep.grammar import (
     parse_values,
 )
 from formtrack.workflows.sweep.patching import apply, chunk_variants, variants
-from formtrack.workflows.sweep.scheduling import RESULT_COLUMNS, SweepAborted, run_chunk
+from formtrack.workflows.sweep.scheduling import (
+    RESULT_COLUMNS,
+    SweepAborted,
+    SweepInterrupted,
+    run_chunk,
+)
 from formtrack.workflows.sweep.store import CHUNKS_DIR, MANIFEST_FILE, PLOT_FILE, RESULTS_FILE
 
 __all__ = [
@@ -45,6 +50,7 @@ __all__ = [
     "RESULT_COLUMNS",
     "Param",
     "SweepAborted",
+    "SweepInterrupted",
     "SweepResult",
     "Value",
     "apply",

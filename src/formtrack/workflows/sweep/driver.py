@@ -28,6 +28,7 @@ from formtrack.workflows.sweep.scheduling import (
     RESULT_COLUMNS,
     Job,
     SweepAborted,
+    SweepInterrupted,
     open_scheduler,
 )
 from formtrack.workflows.sweep.store import PLOT_FILE, RESULTS_FILE, Store, csv_bytes
@@ -91,6 +92,8 @@ def run_sweep(
         The folder or the scheduler cannot be used (before anything is created).
     SweepAborted
         A worker died or a cluster task failed; the finished chunks are kept.
+    SweepInterrupted
+        Ctrl-C: pool workers ignore SIGINT and are stopped; the finished chunks are kept.
     """
     if not params:
         raise ScenarioError("a sweep needs at least one --param PATH=VALUES")
@@ -112,6 +115,14 @@ def run_sweep(
         store.open(force)
         try:
             done = _run_chunks(store, runner.run, params, base, size, total, progress)
+        except KeyboardInterrupt:
+            kept = sum(int(entry[0]) for entry in store.chunks.values())
+            raise SweepInterrupted(
+                f"interrupted; {kept} of {total} variants are kept in {folder}: run the same "
+                "sweep again to resume"
+                if kept
+                else "interrupted; nothing was kept"
+            ) from None
         finally:
             if store.created:  # nothing was written: leave no trace of this run
                 store.abandon()

@@ -79,9 +79,11 @@ def _range(parts: list[str], text: str, where: str) -> tuple[Value, ...]:
             raise ScenarioError(
                 f"{where}: log spacing needs start and stop > 0, got {parts[0]}:{parts[1]}"
             )
-        grid = np.geomspace(start, stop, int(num))
+        with np.errstate(all="ignore"):  # an overflow is refused below, in one line
+            grid = np.geomspace(start, stop, int(num))
     else:
-        grid = np.linspace(start, stop, int(num))
+        with np.errstate(all="ignore"):
+            grid = np.linspace(start, stop, int(num))
     if not np.all(np.isfinite(grid)):  # start and stop near the float limits overflow
         raise ScenarioError(f"{where}: the range {text!r} does not fit in a float")
     return tuple(_tidy(float(v)) for v in grid)

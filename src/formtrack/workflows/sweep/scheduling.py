@@ -48,6 +48,10 @@ class SweepAborted(FormtrackError):
     finished before are on disk, so running the same sweep again resumes it."""
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped the sweep; the message says how many variants are kept."""
+
+
 def run_chunk(scenarios: Sequence[Mapping[str, Any]], threads: int | None = None) -> Rows:
     """Metrics rows (:data:`RESULT_COLUMNS`) of the scenarios of one chunk, in order.
 
