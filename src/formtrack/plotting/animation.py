@@ -21,9 +21,12 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as Disc
 
 from formtrack._types import Trajectory
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import atomic_output, check_writable, os_error_line
 from formtrack.plotting.figures import _robot_label, _shown
 
+#: Most frames one animation may have (10^4: over 8 minutes at 20 fps).
+MAX_FRAMES = 10_000
 #: Radius of an iRobot Create's round body (m).
 CREATE_RADIUS = 0.17
 REAR_MARK, FRONT_MARK = 0.06, 0.04  # mark diameters (m), as on the paper's robots
@@ -34,10 +37,30 @@ def _disc(ax: Axes, disc: Disc) -> Disc:
     return disc
 
 
+def frame_count(t: np.ndarray, fps: float, speed: float) -> int:
+    """Frames of a run with times ``t (T,)`` (s) at ``fps`` frames/s, ``speed`` run s per s.
+
+    Raises
+    ------
+    FormtrackError
+        More than :data:`MAX_FRAMES` frames (named with the options and the limit).
+    """
+    step = speed / fps
+    with np.errstate(all="ignore"):
+        count = np.floor((t[-1] - t[0]) / step + 1e-9) + 1 if step > 0 else np.inf
+    if not count <= MAX_FRAMES:
+        shown = f"{float(count):.0f}" if count < 1e12 else f"{float(count):.3g}"
+        raise FormtrackError(
+            f"--fps {fps:g} with --speed {speed:g} gives {shown} frames for "
+            f"{t[-1] - t[0]:g} s of run; at most {MAX_FRAMES} (lower --fps or raise --speed)"
+        )
+    return int(count)
+
+
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
     """Row indices of the frames: the row nearest to every ``speed / fps`` seconds of the run."""
     step = speed / fps
-    times = t[0] + step * np.arange(int(np.floor((t[-1] - t[0]) / step + 1e-9)) + 1)
+    times = t[0] + step * np.arange(frame_count(t, fps, speed))
     right = np.clip(np.searchsorted(t, times), 1, t.shape[0] - 1)
     nearer_left = (times - t[right - 1]) <= (t[right] - times)
     return (
@@ -70,10 +93,13 @@ def animate(
     progress : called with (frame, frames) while rendering
     """
     suffix = out.suffix.lower()
+    if out.is_dir():
+        raise FormtrackError(f"--out {out}: is a folder; give a .gif or .mp4 file name")
     if suffix not in (".gif", ".mp4"):
         raise FormtrackError(f"--out {out}: use a .gif or .mp4 file name")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise FormtrackError("MP4 needs ffmpeg on the PATH; install it or write a .gif")
+    check_writable(out, what="--out")
     n = traj.n_robots
     chain = np.append(np.arange(1, n), -1) if parents is None else np.asarray(parents)
     unicycle = traj.states.shape[-1] == 3
@@ -85,6 +111,9 @@ def animate(
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
     ax = fig.add_subplot()
     pts = np.concatenate([z.reshape(-1, 2), rear.reshape(-1, 2), traj.reference])
+    pts = pts[np.isfinite(pts).all(axis=1)]  # a lost robot (NaN) is not drawn
+    if pts.shape[0] == 0:
+        raise FormtrackError("the run has no finite position to draw (every sample is NaN)")
     pad = (CREATE_RADIUS if unicycle else 0.05) + 0.05 * np.ptp(pts, axis=0).max()
     lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
     ax.set_xlim(lo[0], hi[0])
@@ -155,13 +184,18 @@ def animate(
             progress(frame + 1, len(idx))
 
     anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000 / fps, blit=False)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial{out.suffix}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {os_error_line(out.parent, exc)}") from None
     rate = max(1, round(fps))
     writer = PillowWriter(fps=rate) if suffix == ".gif" else FFMpegWriter(fps=rate)
-    try:
-        anim.save(str(tmp), writer=writer, dpi=90)
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_output(out) as part:
+        # The writers pick the format from the name: render beside the temporary file.
+        tmp = part.with_name(f"{part.name}{out.suffix}")
+        try:
+            anim.save(str(tmp), writer=writer, dpi=90)
+            tmp.replace(part)
+        finally:
+            tmp.unlink(missing_ok=True)
     return out

@@ -21,13 +21,27 @@ def animate_run(
     trail: float = 8.0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Animate the run in ``folder`` (a ``formtrack run`` or live-run folder)."""
+    """Animate the run in ``folder`` (a ``formtrack run`` or live-run folder).
+
+    Raises
+    ------
+    FormtrackError
+        Not a run folder, a ``trajectory.csv`` with no rows or bad times, a ``scenario.yaml``
+        of another fleet size, no finite position, more than
+        :data:`~formtrack.plotting.animation.MAX_FRAMES` frames, or an ``out`` that is a folder
+        or cannot be written (each one line).
+    """
     if not (folder / TRAJECTORY_FILE).is_file():
         raise FormtrackError(f"{folder}: not a run folder (no {TRAJECTORY_FILE})")
     traj = read_trajectory_csv(folder / TRAJECTORY_FILE)
     parents = None
     if (folder / SCENARIO_FILE).is_file():
         scenario = load_scenario(folder / SCENARIO_FILE)
+        if scenario.n_robots != traj.n_robots:
+            raise FormtrackError(
+                f"{folder}: {SCENARIO_FILE} has {scenario.n_robots} robots but "
+                f"{TRAJECTORY_FILE} has {traj.n_robots}; animate a folder of one run"
+            )
         parents = scenario.build_formation().parents
         meta = {"scenario": scenario.name, "law": scenario.build_law().label}
         traj = replace(traj, metadata={**traj.metadata, **meta})

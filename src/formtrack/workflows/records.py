@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -76,13 +77,16 @@ def read_trajectory_csv(path: Path) -> Trajectory:
     try:
         with open(path, encoding="utf-8") as fh:
             header = fh.readline().strip().split(",")
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():  # "input contained no data": refused below, one line
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
         raise FormtrackError(f"{path}: not a readable trajectory.csv ({exc})") from None
     col = {name: j for j, name in enumerate(header)}
     n = sum(1 for name in header if name.startswith("ex"))
     if header[:3] != ["t", "mx", "my"] or n == 0:
         raise FormtrackError(f"{path}: missing the columns t, mx, my, x1, y1, ex1, ey1, ...")
+    _check_rows(path, header, data)
 
     def block(names: list[str]) -> FloatArray:
         return np.stack(
@@ -113,6 +117,27 @@ def read_trajectory_csv(path: Path) -> Trajectory:
         )
     xy = robots(["x", "y"])
     return Trajectory(t, m, dm, xy, xy.copy(), robots(["ux", "uy"]), e, metadata=meta)
+
+
+def _check_rows(path: Path, header: list[str], data: FloatArray) -> None:
+    """Refuse a table a Trajectory cannot hold: no rows, rows that do not match the header,
+    times that are not finite and increasing (positions may be NaN: a lost robot)."""
+    if data.size == 0:
+        raise FormtrackError(f"{path}: holds a header but no rows")
+    if data.shape[1] != len(header):
+        raise FormtrackError(
+            f"{path}: the header has {len(header)} columns but the rows have {data.shape[1]}"
+        )
+    t = data[:, 0]
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise FormtrackError(f"{path}: t must be finite, got {t[bad[0]]} in row {bad[0] + 1}")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = back[0] + 1
+        raise FormtrackError(
+            f"{path}: t must increase, got {t[k]:.17g} after {t[k - 1]:.17g} in row {k + 1}"
+        )
 
 
 def _clean(obj: Any) -> Any:
