@@ -167,6 +167,35 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _count(low: int, high: int) -> Any:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be {low}-{high}, got {value}")
+        return value
+
+    return parse
+
+
+def _poses_target(args: argparse.Namespace) -> Path:
+    """``poses.csv`` of ``track``, checked before any work: an existing file is replaced only
+    with ``--force`` (without ``--out`` it is ``./poses.csv``)."""
+    from formtrack.files import check_writable
+
+    if args.out is not None and not args.force:
+        _new_folder(args.out, "track")
+    target = (args.out if args.out is not None else Path(".")) / "poses.csv"
+    if target.is_dir():
+        raise FormtrackError(f"{target}: is a folder; give another --out")
+    if target.exists() and not args.force:
+        raise FormtrackError(f"{target}: exists; pass --force to replace it, or give --out")
+    check_writable(target, what="--out")
+    return target
+
+
 def _cmd_track(args: argparse.Namespace) -> int:
     from formtrack.runtime.camera.calibration import Calibration
     from formtrack.runtime.camera.offline import track_recording
@@ -174,6 +203,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from formtrack.runtime.camera.tracker import Tracker, TrackerParams
     from formtrack.runtime.rig import tracker_params
 
+    target = _poses_target(args)
     calibration = Calibration.load(args.calib)
     initial = None
     if args.scenario is not None:
@@ -197,36 +227,57 @@ def _cmd_track(args: argparse.Namespace) -> int:
         if not source.exists():
             raise FormtrackError(f"{args.source}: no such video file or image folder")
         camera = open_camera("opencv", args.source, fps=args.fps)
-    out = _new_folder(args.out, "track") if args.out is not None else Path(".")
-    summary = track_recording(
-        camera, Tracker(calibration, params, args.robots), out, initial, args.max_frames
-    )
+    try:
+        tracker = Tracker(calibration, params, args.robots)
+    except BaseException:
+        camera.close()
+        raise
+    summary = track_recording(camera, tracker, target.parent, initial, args.max_frames)
     if not args.quiet:
         seen = "  ".join(f"R{i + 1} {f:.0%}" for i, f in enumerate(summary.seen_fraction))
-        print(f"tracked {summary.frames} frames; seen {seen}; wrote {summary.path}")
+        skipped = (
+            f"; skipped {len(summary.skipped)} unusable image(s), the first {summary.skipped[0]}"
+            if summary.skipped
+            else ""
+        )
+        print(f"tracked {summary.frames} frames; seen {seen}; wrote {summary.path}{skipped}")
     return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
-    from formtrack.runtime.camera.calibration import _cv2
+    from formtrack.errors import ScenarioError
+    from formtrack.files import atomic_output, check_writable
+    from formtrack.runtime.camera.calibration import Calibration, _cv2
     from formtrack.runtime.camera.offline import calibrate_image
+    from formtrack.runtime.camera.sources import read_image
 
-    cv2 = _cv2()
-    image = cv2.imread(str(args.image), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise FormtrackError(f"{args.image}: not a readable image")
-    calibration, pixels, residuals = calibrate_image(image, args.world, args.threshold)
-    data = calibration.to_dict(pixels, args.world)
+    if args.out.is_dir():
+        raise FormtrackError(f"--out {args.out}: is a folder; give a file name")
     if args.out.exists() and not args.force:
         raise FormtrackError(f"--out {args.out}: exists; pass --force to replace it")
-    args.out.write_text(
+    check_writable(args.out, what="--out")
+    image = read_image(args.image, _cv2().IMREAD_GRAYSCALE)
+    try:
+        calibration, pixels, residuals = calibrate_image(image, args.world, args.threshold)
+    except ScenarioError as exc:  # the world points, checked as track checks them
+        raise ScenarioError(f"--world: {exc}") from None
+    data = calibration.to_dict(pixels, args.world)
+    text = (
         "# formtrack calibrate: floor marks matched to world points\n"
         f"# residuals (m): {', '.join(f'{r:.4f}' for r in residuals)}\n"
-        + yaml.safe_dump(data, sort_keys=False, default_flow_style=None),
-        encoding="utf-8",
+        + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
     )
+    with atomic_output(args.out) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+        try:  # the file as written, through the check track makes when it reads it
+            Calibration.load(tmp)
+        except ScenarioError as exc:
+            reason = str(exc).removeprefix(f"{tmp}: ")
+            raise ScenarioError(
+                f"--out {args.out}: not written, track would refuse it: {reason}"
+            ) from None
     if not args.quiet:
         print(
             f"matched {len(pixels)} marks; largest residual {residuals.max() * 1000:.2f} mm; "
@@ -269,13 +320,14 @@ def add_live_parsers(sub: Any) -> None:
     tr = sub.add_parser("track", help="track a recording offline into poses.csv")
     tr.add_argument("source", help="video file, image folder, or camera index")
     tr.add_argument("--calib", type=Path, required=True, help="calibration YAML file")
-    tr.add_argument("--robots", type=int, required=True, help="number of robots")
+    tr.add_argument("--robots", type=_count(1, 10_000), required=True, help="number of robots")
     tr.add_argument("--out", type=Path, default=None, help="output folder for poses.csv")
+    tr.add_argument("--force", action="store_true", help="replace an existing poses.csv")
     tr.add_argument("--scenario", default=None, help="initial identities and marks from it")
     tr.add_argument("--fps", type=positive, default=None, help="frame rate if not in the file")
     tr.add_argument("--offset", type=positive, default=0.15, help="rear-to-front mark distance")
-    tr.add_argument("--threshold", type=int, default=100, help="grey level of the marks")
-    tr.add_argument("--max-frames", type=int, default=None)
+    tr.add_argument("--threshold", type=_count(1, 254), default=100, help="grey level of the marks")
+    tr.add_argument("--max-frames", type=_count(1, 10**12), default=None)
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=_cmd_track)
 
@@ -285,7 +337,7 @@ def add_live_parsers(sub: Any) -> None:
         "--world", type=_point, nargs="+", required=True, metavar="X,Y", help="the marks (m)"
     )
     ca.add_argument("--out", type=Path, default=Path("calibration.yaml"))
-    ca.add_argument("--threshold", type=int, default=100)
+    ca.add_argument("--threshold", type=_count(1, 254), default=100)
     ca.add_argument("--force", action="store_true", help="replace an existing --out")
     ca.add_argument("--quiet", action="store_true")
     ca.set_defaults(func=_cmd_calibrate)

@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from formtrack._types import FloatArray
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, ScenarioError
 
 
 @cache
@@ -35,6 +35,45 @@ def _cv2() -> Any:
         ) from None
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # errors come as ours
     return cv2
+
+
+#: Largest coordinate of a calibration point: metres on the floor, pixels in the image.
+MAX_COORDINATE = 1e6
+
+
+def check_points(points: npt.ArrayLike, key: str) -> None:
+    """Refuse calibration points ``(k, 2)`` a homography cannot be fitted to: non-finite or
+    beyond :data:`MAX_COORDINATE`, fewer than 4, repeated, or all on one line.
+
+    Raises
+    ------
+    ScenarioError
+        ``calibration.{key}...`` with the rule and the bad value, on one line.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    for i, row in enumerate(p):
+        if not (np.all(np.isfinite(row)) and np.all(np.abs(row) <= MAX_COORDINATE)):
+            raise ScenarioError(
+                f"calibration.{key}[{i}] must be finite and within +-{MAX_COORDINATE:g}, "
+                f"got {row.tolist()}"
+            )
+    if p.shape[0] < 4:
+        raise ScenarioError(f"calibration.{key} needs at least 4 points, got {p.shape[0]}")
+    scale = max(float(np.ptp(p, axis=0).max()), 1e-300)
+    gaps = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))  # (k, k), k is small
+    first, second = np.nonzero(np.triu(gaps <= 1e-9 * scale, 1))
+    if first.size:
+        a, b = int(first[0]), int(second[0])
+        raise ScenarioError(
+            f"calibration.{key}[{b}] repeats {key}[{a}] ({p[a].tolist()}); "
+            "each mark must be a different point"
+        )
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
+        raise ScenarioError(
+            f"calibration.{key} must not all lie on one line (a homography needs 4 points "
+            f"in general position), got {p.tolist()}"
+        )
 
 
 def apply_homography(H: FloatArray, points: npt.ArrayLike) -> FloatArray:
@@ -97,21 +136,67 @@ class Calibration:
         if Km is not None and dm is not None:
             img = cv2.undistortPoints(img.reshape(-1, 1, 2), Km, dm, P=Km).reshape(-1, 2)
         world = np.asarray(world_points, dtype=np.float64).reshape(-1, 2)
-        H, _ = cv2.findHomography(world, img, 0)
+        try:
+            H, _ = cv2.findHomography(world, img, 0)
+        except cv2.error:
+            H = None  # OpenCV refuses some degenerate layouts outright
         if H is None:
             raise FormtrackError("the calibration points give no homography (degenerate layout)")
         return cls(np.asarray(H, dtype=np.float64), Km, dm, resolution)
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        """Read a calibration file (see the module docstring)."""
+        """Read a calibration file (see the module docstring) and check it.
+
+        This is the one check of a calibration: ``formtrack track`` runs it on the file it is
+        given, and ``formtrack calibrate`` on the file it is about to write.
+
+        Raises
+        ------
+        ScenarioError
+            The file is not a valid calibration (:func:`formtrack.scenario.load_calibration`),
+            its points are too large or repeated (:func:`check_points`), or they give no
+            usable homography (not finite, singular, or residuals that are not finite); one
+            line starting with ``path``.
+        """
         from formtrack.scenario import load_calibration
 
         spec = load_calibration(path)
-        res = None if spec.resolution is None else (spec.resolution[0], spec.resolution[1])
-        return cls.from_points(
-            spec.image_points, spec.world_points, spec.camera_matrix, spec.distortion, res
-        )
+        try:
+            check_points(spec.world_points, "world_points")
+            check_points(spec.image_points, "image_points")
+            res = None if spec.resolution is None else (spec.resolution[0], spec.resolution[1])
+            cal = cls.from_points(
+                spec.image_points, spec.world_points, spec.camera_matrix, spec.distortion, res
+            )
+            cal.check_fit(spec.image_points, spec.world_points)
+        except FormtrackError as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
+        return cal
+
+    def check_fit(self, image_points: npt.ArrayLike, world_points: npt.ArrayLike) -> FloatArray:
+        """``(k,)`` residuals (m) of the points, checked: the homography is finite and
+        invertible and every residual is finite.
+
+        Raises
+        ------
+        ScenarioError
+            Naming what is wrong with the fit.
+        """
+        if not np.all(np.isfinite(self.H)):
+            raise ScenarioError("calibration points give a homography that is not finite")
+        with np.errstate(all="ignore"):
+            cond = np.linalg.cond(self.H)
+            res = self.residuals(image_points, world_points) if cond < 1e12 else None
+        if res is None:
+            raise ScenarioError(
+                f"calibration points give a singular homography (condition number {cond:.3g})"
+            )
+        if not np.all(np.isfinite(res)):
+            raise ScenarioError(
+                "calibration residuals are not finite (points too far apart for a floor?)"
+            )
+        return res
 
     def undistort(self, pixels: npt.ArrayLike) -> FloatArray:
         """Recorded pixels ``(k, 2)`` to ideal pixels (identity without a lens model)."""

@@ -19,9 +19,11 @@ import numpy as np
 import numpy.typing as npt
 
 from formtrack._types import FloatArray
-from formtrack.errors import FormtrackError
-from formtrack.runtime.camera.calibration import Calibration
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import atomic_output, os_error_line
+from formtrack.runtime.camera.calibration import Calibration, check_points
 from formtrack.runtime.camera.marks import find_blobs, measure
+from formtrack.runtime.camera.sources import MIN_IMAGE_SIDE, UnusableImage
 from formtrack.runtime.camera.tracker import Tracker
 from formtrack.runtime.interfaces import FrameSource, UInt8Array
 from formtrack.runtime.lines import LineWriter
@@ -30,11 +32,13 @@ from formtrack.runtime.runlog import pose_columns
 
 @dataclass(frozen=True)
 class TrackSummary:
-    """What :func:`track_recording` did: frames read and the fraction each robot was seen."""
+    """What :func:`track_recording` did: frames tracked, the fraction each robot was seen,
+    and the images skipped (one reason each, e.g. ``f002.png: not a readable image``)."""
 
     frames: int
     seen_fraction: list[float]
     path: Path
+    skipped: tuple[str, ...] = ()
 
 
 def track_recording(
@@ -44,33 +48,67 @@ def track_recording(
     initial: FloatArray | None = None,
     max_frames: int | None = None,
 ) -> TrackSummary:
-    """Track every frame of ``camera`` and write ``out / poses.csv``."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Track every frame of ``camera`` and write ``out / poses.csv`` (atomically: a failure
+    leaves no file, or the one that was there).
+
+    An image of a folder that cannot be a frame (:class:`~formtrack.runtime.camera.sources.
+    UnusableImage`: unreadable, empty, float pixels, too small, another size) is skipped and
+    counted: its time slot stays empty (no row) and :attr:`TrackSummary.skipped` names it.
+
+    Raises
+    ------
+    FormtrackError
+        No usable frame at all (naming the first reason), frames of another size than the
+        calibration's ``resolution``, or ``poses.csv`` cannot be written.
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        camera.close()
+        raise OutputError(f"--out {os_error_line(out, exc)}") from None
     n = tracker.n
-    writer = LineWriter(out / "poses.csv", pose_columns(n), 1.0)
     state = tracker.initial_state(initial)
     frames = 0
     seen_count = np.zeros(n)
     t0: float | None = None
+    skipped: list[str] = []
+    size = tracker.calibration.resolution
     try:
-        while max_frames is None or frames < max_frames:
+        with atomic_output(out / "poses.csv") as tmp:
+            writer = LineWriter(tmp, pose_columns(n), 1.0)
             try:
-                frame = camera.read()
-            except EOFError:
-                break
-            t0 = frame.t if t0 is None else t0
-            state, result = tracker.step(state, frame.image, frame.t)
-            row = np.column_stack([result.poses, result.seen.astype(float)]).ravel()
-            values = ",".join("nan" if v != v else f"{v:.6f}" for v in row.tolist())
-            writer.write(f"{frame.t - t0:.6f},{values}")
-            seen_count += result.seen
-            frames += 1
+                while max_frames is None or frames < max_frames:
+                    try:
+                        frame = camera.read()
+                    except EOFError:
+                        break
+                    except UnusableImage as exc:
+                        skipped.append(str(exc))
+                        continue
+                    image = frame.image
+                    if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
+                        raise FormtrackError(
+                            f"frame {frame.index} is {image.shape[1]}x{image.shape[0]} pixels "
+                            f"but the calibration is for {size[0]}x{size[1]}"
+                        )
+                    t0 = frame.t if t0 is None else t0
+                    state, result = tracker.step(state, image, frame.t)
+                    row = np.column_stack([result.poses, result.seen.astype(float)]).ravel()
+                    values = ",".join("nan" if v != v else f"{v:.6f}" for v in row.tolist())
+                    writer.write(f"{frame.t - t0:.6f},{values}")
+                    seen_count += result.seen
+                    frames += 1
+            finally:
+                writer.close()
+            if frames == 0 and skipped:
+                raise FormtrackError(
+                    f"no usable frame ({len(skipped)} image(s) skipped; the first: {skipped[0]})"
+                )
+            if frames == 0:
+                raise FormtrackError("the source gave no frame")
     finally:
-        writer.close()
         camera.close()
-    if frames == 0:
-        raise FormtrackError("the source gave no frame")
-    return TrackSummary(frames, (seen_count / frames).tolist(), out / "poses.csv")
+    return TrackSummary(frames, (seen_count / frames).tolist(), out / "poses.csv", tuple(skipped))
 
 
 def detect_floor_marks(image: UInt8Array, threshold: int, count: int) -> FloatArray:
@@ -108,6 +146,12 @@ def calibrate_image(
     k = world.shape[0]
     if k < 4:
         raise FormtrackError(f"calibration needs at least 4 world points, got {k}")
+    check_points(world, "world_points")  # the check track makes, before any image work
+    if image.ndim != 2 or min(image.shape) < MIN_IMAGE_SIDE:
+        raise FormtrackError(
+            f"the image is {'x'.join(map(str, image.shape[::-1]))} pixels; a grey image of at "
+            f"least {MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE} is needed"
+        )
     pixels = detect_floor_marks(image, threshold, k)
     h, w = image.shape
     w_order = _angular_order(world, flip=False)
@@ -119,9 +163,9 @@ def calibrate_image(
             matched[w_order] = pixels[np.roll(p_order, shift)]
             try:
                 cal = Calibration.from_points(matched, world, resolution=(w, h))
+                res = cal.check_fit(matched, world)
             except FormtrackError:
                 continue
-            res = cal.residuals(matched, world)
             if best is None or res.max() < best[0]:
                 best = (float(res.max()), cal, matched, res)
     if best is None:

@@ -16,15 +16,25 @@ import numpy as np
 
 from formtrack.errors import FormtrackError
 from formtrack.runtime.camera.calibration import _cv2
+from formtrack.runtime.camera.quiet import captured_stderr
 from formtrack.runtime.interfaces import Frame, FrameSource, UInt8Array
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm")
+#: Smallest image (pixels a side) that can hold a robot's two marks.
+MIN_IMAGE_SIDE = 16
+
+
+class UnusableImage(FormtrackError):
+    """One image of a folder cannot be a frame (unreadable, empty, float pixels, too small, or
+    another size than the first). :func:`~formtrack.runtime.camera.offline.track_recording`
+    skips and counts such images; the folder's next image is read on the next call."""
 
 
 def _grey(image: Any) -> UInt8Array:
     cv2 = _cv2()
     if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
     if image.dtype != np.uint8:  # 12/16-bit sensors: keep the top 8 bits
         image = (
             (image >> (8 * (image.itemsize - 1))).astype(np.uint8) if image.itemsize > 1 else image
@@ -105,21 +115,82 @@ class FolderCamera:
             )
         self.fps = 30.0 if fps is None else float(fps)
         self._index = -1
+        self.size: tuple[int, int] | None = None  # (width, height) of the first image
 
     def read(self) -> Frame:
-        """The next image (the last one raises ``EOFError`` after it)."""
-        cv2 = _cv2()
+        """The next image (the last one raises ``EOFError`` after it).
+
+        Raises
+        ------
+        UnusableImage
+            This image cannot be a frame (the reason in one line; OpenCV's and libpng's own
+            messages are kept off stderr). Its time slot is kept: the next image has the
+            next index.
+        """
         self._index += 1
         if self._index >= len(self.files):
             raise EOFError(f"end of {self.folder}")
         path = self.files[self._index]
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise FormtrackError(f"{path}: not a readable image")
-        return Frame(self._index / self.fps, _grey(image), self._index, time.monotonic())
+        image = _grey(self._checked(path, read_image(path)))
+        if self.size is None:
+            self.size = (image.shape[1], image.shape[0])
+        elif (image.shape[1], image.shape[0]) != self.size:
+            raise UnusableImage(
+                f"{_shown(path)}: {image.shape[1]}x{image.shape[0]} pixels but the first image "
+                f"is {self.size[0]}x{self.size[1]}"
+            )
+        return Frame(self._index / self.fps, image, self._index, time.monotonic())
+
+    @staticmethod
+    def _checked(path: Path, image: Any) -> Any:
+        if image.dtype.kind != "u" or image.itemsize > 2:
+            raise UnusableImage(
+                f"{_shown(path)}: {image.dtype} pixels; expected 8- or 16-bit grey or colour"
+            )
+        if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
+            raise UnusableImage(f"{_shown(path)}: {image.shape} is not a grey or colour image")
+        if image.ndim == 3 and image.shape[2] == 1:
+            image = image[:, :, 0]
+        if min(image.shape[:2]) < MIN_IMAGE_SIDE:
+            raise UnusableImage(
+                f"{_shown(path)}: {image.shape[1]}x{image.shape[0]} pixels; at least "
+                f"{MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE} are needed to hold a robot's marks"
+            )
+        return image
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+def _shown(path: Path) -> str:
+    return str(path).encode("unicode_escape").decode("ascii")  # a newline in a name stays one line
+
+
+def read_image(path: Path, flags: int | None = None) -> Any:
+    """``cv2.imread`` of ``path`` (``IMREAD_UNCHANGED`` unless ``flags``), OpenCV's messages
+    kept off stderr.
+
+    Raises
+    ------
+    UnusableImage
+        Not a regular file, empty, or not an image OpenCV can decode (with its reason, if it
+        gave one).
+    """
+    cv2 = _cv2()
+    if not path.is_file():
+        raise UnusableImage(f"{_shown(path)}: not a file")
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise UnusableImage(f"{_shown(path)}: {exc.strerror or type(exc).__name__}") from None
+    if size == 0:
+        raise UnusableImage(f"{_shown(path)}: an empty file, not an image")
+    with captured_stderr() as said:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED if flags is None else flags)
+    if image is None or image.size == 0:
+        why = said.line()
+        raise UnusableImage(f"{_shown(path)}: not a readable image" + (f" ({why})" if why else ""))
+    return image
 
 
 class GenICamCamera:
