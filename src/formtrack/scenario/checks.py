@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from formtrack.errors import ScenarioError
 from formtrack.paths import Formula
@@ -286,6 +287,49 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
             raise ScenarioError(f"{where}.until must be > at ({_show(f.at)}), got {_show(f.until)}")
 
 
+#: Largest coordinate of a calibration point: metres on the floor, pixels in the image.
+MAX_CALIBRATION_COORDINATE = 1e6
+
+
+def check_calibration_points(points: npt.ArrayLike, key: str) -> None:
+    """Refuse calibration points ``(k, 2)`` a homography cannot be fitted to: non-finite or
+    beyond :data:`MAX_CALIBRATION_COORDINATE`, fewer than 4, repeated, or all on one line.
+
+    The one rule for points: a calibration file read by ``track`` and the world points given
+    to ``calibrate`` both go through it.
+
+    Raises
+    ------
+    ScenarioError
+        ``calibration.{key}...`` with the rule and the bad value, on one line.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    limit = MAX_CALIBRATION_COORDINATE
+    for i, row in enumerate(p):
+        if not (np.all(np.isfinite(row)) and np.all(np.abs(row) <= limit)):
+            raise ScenarioError(
+                f"calibration.{key}[{i}] must be finite and within +-{limit:g}, "
+                f"got {_show(row.tolist())}"
+            )
+    if p.shape[0] < 4:
+        raise ScenarioError(f"calibration.{key} needs at least 4 points, got {p.shape[0]}")
+    scale = max(float(np.ptp(p, axis=0).max()), 1e-300)
+    gaps = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))  # (k, k), k is small
+    first, second = np.nonzero(np.triu(gaps <= 1e-9 * scale, 1))
+    if first.size:
+        a, b = int(first[0]), int(second[0])
+        raise ScenarioError(
+            f"calibration.{key}[{b}] repeats {key}[{a}] ({_show(p[a].tolist())}); "
+            "each mark must be a different point"
+        )
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
+        raise ScenarioError(
+            f"calibration.{key} must not all lie on one line (a homography needs 4 points "
+            f"in general position), got {_show(p.tolist())}"
+        )
+
+
 def _check_calibration(c: CalibrationSpec) -> None:
     if len(c.image_points) != len(c.world_points):
         raise ScenarioError(
@@ -293,13 +337,7 @@ def _check_calibration(c: CalibrationSpec) -> None:
             f"calibration.world_points has {len(c.world_points)}; they must match"
         )
     for key in ("world_points", "image_points"):
-        pts = np.asarray(getattr(c, key), dtype=np.float64)
-        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-        if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
-            raise ScenarioError(
-                f"calibration.{key} must not all lie on one line (a homography needs 4 points "
-                f"in general position), got {_show(getattr(c, key))}"
-            )
+        check_calibration_points(getattr(c, key), key)
     if c.distortion is not None and c.camera_matrix is None:
         raise ScenarioError(
             "calibration.distortion needs calibration.camera_matrix (the distortion model is "

@@ -37,45 +37,6 @@ def _cv2() -> Any:
     return cv2
 
 
-#: Largest coordinate of a calibration point: metres on the floor, pixels in the image.
-MAX_COORDINATE = 1e6
-
-
-def check_points(points: npt.ArrayLike, key: str) -> None:
-    """Refuse calibration points ``(k, 2)`` a homography cannot be fitted to: non-finite or
-    beyond :data:`MAX_COORDINATE`, fewer than 4, repeated, or all on one line.
-
-    Raises
-    ------
-    ScenarioError
-        ``calibration.{key}...`` with the rule and the bad value, on one line.
-    """
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    for i, row in enumerate(p):
-        if not (np.all(np.isfinite(row)) and np.all(np.abs(row) <= MAX_COORDINATE)):
-            raise ScenarioError(
-                f"calibration.{key}[{i}] must be finite and within +-{MAX_COORDINATE:g}, "
-                f"got {row.tolist()}"
-            )
-    if p.shape[0] < 4:
-        raise ScenarioError(f"calibration.{key} needs at least 4 points, got {p.shape[0]}")
-    scale = max(float(np.ptp(p, axis=0).max()), 1e-300)
-    gaps = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))  # (k, k), k is small
-    first, second = np.nonzero(np.triu(gaps <= 1e-9 * scale, 1))
-    if first.size:
-        a, b = int(first[0]), int(second[0])
-        raise ScenarioError(
-            f"calibration.{key}[{b}] repeats {key}[{a}] ({p[a].tolist()}); "
-            "each mark must be a different point"
-        )
-    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
-    if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
-        raise ScenarioError(
-            f"calibration.{key} must not all lie on one line (a homography needs 4 points "
-            f"in general position), got {p.tolist()}"
-        )
-
-
 def apply_homography(H: FloatArray, points: npt.ArrayLike) -> FloatArray:
     """``H`` applied to ``points (k, 2)`` (homogeneous divide included)."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -154,17 +115,16 @@ class Calibration:
         Raises
         ------
         ScenarioError
-            The file is not a valid calibration (:func:`formtrack.scenario.load_calibration`),
-            its points are too large or repeated (:func:`check_points`), or they give no
-            usable homography (not finite, singular, or residuals that are not finite); one
-            line starting with ``path``.
+            The file is not a valid calibration (:func:`formtrack.scenario.load_calibration`,
+            whose points go through
+            :func:`formtrack.scenario.checks.check_calibration_points`), or its points give
+            no usable homography (not finite, singular, or residuals that are not finite);
+            one line starting with ``path``.
         """
         from formtrack.scenario import load_calibration
 
-        spec = load_calibration(path)
+        spec = load_calibration(path)  # with check_points on both sets of points
         try:
-            check_points(spec.world_points, "world_points")
-            check_points(spec.image_points, "image_points")
             res = None if spec.resolution is None else (spec.resolution[0], spec.resolution[1])
             cal = cls.from_points(
                 spec.image_points, spec.world_points, spec.camera_matrix, spec.distortion, res

@@ -21,13 +21,14 @@ import numpy.typing as npt
 from formtrack._types import FloatArray
 from formtrack.errors import FormtrackError, OutputError
 from formtrack.files import atomic_output, os_error_line
-from formtrack.runtime.camera.calibration import Calibration, check_points
+from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.camera.marks import find_blobs, measure
 from formtrack.runtime.camera.sources import MIN_IMAGE_SIDE, UnusableImage
 from formtrack.runtime.camera.tracker import Tracker
 from formtrack.runtime.interfaces import FrameSource, UInt8Array
 from formtrack.runtime.lines import LineWriter
 from formtrack.runtime.runlog import pose_columns
+from formtrack.scenario.checks import check_calibration_points
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ def calibrate_image(
     k = world.shape[0]
     if k < 4:
         raise FormtrackError(f"calibration needs at least 4 world points, got {k}")
-    check_points(world, "world_points")  # the check track makes, before any image work
+    check_calibration_points(world, "world_points")  # the check track makes, before any image work
     if image.ndim != 2 or min(image.shape) < MIN_IMAGE_SIDE:
         raise FormtrackError(
             f"the image is {'x'.join(map(str, image.shape[::-1]))} pixels; a grey image of at "
