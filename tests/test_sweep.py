@@ -264,3 +264,15 @@ def test_a_dask_cluster_runs_the_chunks(tmp_path: Path) -> None:
                         chunk_size=1, plot=False)  # fmt: skip
         local = run_sweep(scenario(), params, tmp_path / "l", workers=1, chunk_size=1, plot=False)
     assert read(res.results) == read(local.results)
+
+
+def test_a_long_axis_labels_every_kth_value_and_a_short_one_all() -> None:
+    from formtrack.plotting.sweep import MAX_TICKS, figure_sweep
+
+    short = [list(np.linspace(0.1, 0.9, MAX_TICKS)), [1.7, 2.3]]
+    long = [list(np.linspace(0.1, 0.9, 3 * MAX_TICKS + 7)), [1.7, 2.3]]
+    for values, expected in ((short, MAX_TICKS), (long, 11)):
+        e = {"e_tilde": np.arange(2.0 * len(values[0]))}
+        ax = figure_sweep(["control.tau", "control.k"], values, e).axes[0]
+        assert len(ax.get_yticks()) == expected
+        assert ax.get_yticklabels()[-1].get_text() == "0.9"

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 from matplotlib.figure import Figure
 
 from formtrack._types import FloatArray
@@ -25,6 +26,18 @@ def _numeric(values: Sequence[object]) -> FloatArray | None:
 
 def _label(v: object) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+#: Most tick labels on an axis of swept values; a longer axis labels every k-th value
+#: (3000 labels took a 3000 x 3000 heatmap 80 s to draw).
+MAX_TICKS = 30
+
+
+def _tick_rows(n: int) -> npt.NDArray[np.intp]:
+    """Indices of the values labelled on an axis of ``n``: all up to :data:`MAX_TICKS`."""
+    if n <= MAX_TICKS:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, 11).round().astype(np.intp))
 
 
 def _log_spaced(x: FloatArray) -> bool:
@@ -60,18 +73,20 @@ def figure_sweep(
         x = _numeric(values[0])
         labels = [str(v) for v in values[0]]
         pos = x if x is not None else np.arange(len(labels), dtype=np.float64)
+        marker = "o" if len(pos) <= MAX_TICKS * 100 else None  # a million markers take minutes
         for key, y in metrics.items():
             if np.all(np.isnan(y)):
                 continue
-            ax.plot(pos, y, marker="o", ms=3, label=key)
+            ax.plot(pos, y, marker=marker, ms=3, label=key)
         if x is None:
-            ax.set_xticks(pos, labels)
+            shown = _tick_rows(len(labels))
+            ax.set_xticks(pos[shown], [labels[i] for i in shown])
         elif _log_spaced(x):
             ax.set_xscale("log")
         ax.set_xlabel(names[0])
         ax.set_ylabel("metric value")
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        ax.legend(loc="best" if len(pos) <= 10_000 else "upper right")  # "best" is O(points)
         ax.set_title(f"sweep over {names[0]}")
         return fig
     if len(names) != 2:
@@ -79,8 +94,9 @@ def figure_sweep(
     rows, cols = len(values[0]), len(values[1])
     z = np.asarray(metrics["e_tilde"], dtype=np.float64).reshape(rows, cols)
     mesh = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis", interpolation="nearest")
-    ax.set_yticks(np.arange(rows), [_label(v) for v in values[0]])
-    ax.set_xticks(np.arange(cols), [_label(v) for v in values[1]])
+    ys, xs = _tick_rows(rows), _tick_rows(cols)
+    ax.set_yticks(ys, [_label(values[0][i]) for i in ys])
+    ax.set_xticks(xs, [_label(values[1][i]) for i in xs])
     ax.tick_params(axis="x", labelrotation=45)
     ax.set_ylabel(names[0])
     ax.set_xlabel(names[1])
