@@ -203,6 +203,22 @@ def test_a_corrupt_manifest_is_refused_in_one_line_and_force_starts_over(
     assert res.chunks_run == 4 and res.results.read_bytes() == table
 
 
+def test_force_leaves_nothing_of_the_other_sweep_even_if_interrupted(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    run_sweep(scenario(), PARAMS, out, workers=1, chunk_size=2)
+    assert (out / "results.csv").exists() and (out / "results.png").exists()
+
+    def stop(done: int, total: int) -> None:
+        if done:
+            raise Stop
+
+    with pytest.raises(Stop):
+        run_sweep(scenario(), [parse_param("control.k=1.1,2.3,3.7")], out, workers=1,
+                  chunk_size=1, force=True, progress=stop)  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == ["chunks", "sweep.json"]
+    assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-000000.csv"]
+
+
 def test_a_manifest_whose_chunk_table_is_not_a_table_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "s"
     first_run(out)

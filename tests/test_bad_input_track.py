@@ -388,3 +388,15 @@ def test_opencv_messages_on_fd_2_are_captured_not_printed(
         os.write(2, b"libpng error: Read Error\nsecond line\n")
     assert said.line() == "libpng error: Read Error"
     assert capfd.readouterr().err == ""
+
+
+def test_a_video_file_opencv_cannot_open_is_one_line_on_fd_2(
+    assets: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"not a video at all")
+    assert track(assets, video, "--out", str(tmp_path / "out")) == 2
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith(f"formtrack: error: camera '{video}' cannot be opened")
+    assert not (tmp_path / "out" / "poses.csv").exists()

@@ -62,9 +62,11 @@ class OpenCVCamera:
     ) -> None:
         cv2 = _cv2()
         self.device = device
-        self._cap = cv2.VideoCapture(device)
+        with captured_stderr() as said:  # FFmpeg and V4L2 complain on fd 2
+            self._cap = cv2.VideoCapture(device)
         if not self._cap.isOpened():
-            raise FormtrackError(f"camera {device!r} cannot be opened (not found, or busy)")
+            why = f" ({said.line()})" if said.line() else ""
+            raise FormtrackError(f"camera {device!r} cannot be opened (not found, or busy){why}")
         self.is_file = isinstance(device, str) and Path(device).is_file()
         if resolution is not None:
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, resolution[0])

@@ -91,8 +91,13 @@ class Store:
                 raise FormtrackError(f"--out {mf}: corrupt manifest ('chunks' is not a table); "
                                      "pass --force to start over")  # fmt: skip
             self.chunks = recorded
-        elif mf.exists():
+        elif mf.exists():  # --force: start over, leaving nothing of the other sweep
             self._remove(folder / CHUNKS_DIR)
+            for name in (RESULTS_FILE, PLOT_FILE):
+                try:
+                    (folder / name).unlink(missing_ok=True)
+                except OSError as exc:
+                    raise FormtrackError(f"--out {os_error_line(folder / name, exc)}") from None
         elif folder.is_dir() and any(folder.iterdir()) and not force:
             raise FormtrackError(
                 f"--out {folder}: folder exists and is not a sweep; pass --force to use it anyway"
