@@ -143,8 +143,7 @@ def test_a_folder_with_no_usable_image_is_one_line_and_no_poses(
     assert track(assets, frames, "--out", str(tmp_path / "out")) == 2
     err = capfd.readouterr().err
     assert err.count("\n") == 1 and message in err, err
-    assert not (tmp_path / "out" / "poses.csv").exists()
-    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
+    assert not (tmp_path / "out").exists()  # not even the folder this run made
 
 
 def test_frames_of_another_size_than_the_calibration_stop_with_no_poses(

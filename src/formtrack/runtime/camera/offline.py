@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,11 +63,28 @@ def track_recording(
         No usable frame at all (naming the first reason), frames of another size than the
         calibration's ``resolution``, or ``poses.csv`` cannot be written.
     """
+    made = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         camera.close()
         raise OutputError(f"--out {os_error_line(out, exc)}") from None
+    try:
+        return _track(camera, tracker, out, initial, max_frames)
+    except BaseException:
+        if made:  # a failed run leaves no empty folder behind
+            with suppress(OSError):
+                out.rmdir()
+        raise
+
+
+def _track(
+    camera: FrameSource,
+    tracker: Tracker,
+    out: Path,
+    initial: FloatArray | None,
+    max_frames: int | None,
+) -> TrackSummary:
     n = tracker.n
     state = tracker.initial_state(initial)
     frames = 0
