@@ -356,3 +356,42 @@ def test_the_limit_is_the_documented_one() -> None:
     assert MAX_COMBINATIONS == 10_000_000
     with pytest.raises(ScenarioError, match="at most 10000000 values, got 10000001"):
         parse_values(",".join(["1"] * (MAX_COMBINATIONS + 1)))
+
+
+# --- a full disk ---------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Any:
+    """A 256 kB tmpfs (skipped where this process may not mount one)."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+                          capture_output=True, check=False)  # fmt: skip
+    if done.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_a_full_disk_mid_sweep_is_one_line_and_the_sweep_resumes(
+    small_disk: Path, tmp_path: Path, base_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = small_disk / "s"
+    filler = small_disk / "filler"
+    free = os.statvfs(small_disk).f_bavail * os.statvfs(small_disk).f_frsize
+    filler.write_bytes(b"\0" * (free - 6 * 4096))  # room for the manifest and a chunk or two
+    args = ["sweep", str(base_file), "--param", "control.tau=0.05:0.45:12", "--out", str(out),
+            "--workers", "1", "--chunk-size", "1", "--no-plot"]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no space left on device" in err, err
+    assert not (out / "results.csv").exists()
+    assert not list(out.rglob("*.part"))  # no temporary file left behind
+    filler.unlink()
+    assert main(args) == 0
+    reference = tmp_path / "ref"
+    assert main([str(reference) if a == str(out) else a for a in args]) == 0
+    assert (out / "results.csv").read_bytes() == (reference / "results.csv").read_bytes()

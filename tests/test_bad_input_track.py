@@ -399,3 +399,29 @@ def test_a_video_file_opencv_cannot_open_is_one_line_on_fd_2(
     assert err.count("\n") == 1, err
     assert err.startswith(f"formtrack: error: camera '{video}' cannot be opened")
     assert not (tmp_path / "out" / "poses.csv").exists()
+
+
+def test_a_full_disk_leaves_no_partial_poses_csv(
+    assets: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)],
+                          capture_output=True, check=False)  # fmt: skip
+    if done.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN)")
+    try:
+        with (mnt / "filler").open("wb", buffering=0) as fh:  # every block taken
+            try:
+                while True:
+                    fh.write(b"\0" * 4096)
+            except OSError:
+                pass
+        assert track(assets, assets / "frames", "--out", str(mnt / "out")) == 2
+        err = capfd.readouterr().err
+        assert err.count("\n") == 1 and "no space left on device" in err, err
+        assert not (mnt / "out").exists()
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)

@@ -53,9 +53,10 @@ def track_recording(
     """Track every frame of ``camera`` and write ``out / poses.csv`` (atomically: a failure
     leaves no file, or the one that was there).
 
-    An image of a folder that cannot be a frame (:class:`~formtrack.runtime.camera.sources.
-    UnusableImage`: unreadable, empty, float pixels, too small, another size) is skipped and
+    An image of a folder that cannot be a frame (unreadable, empty, float pixels, too small,
+    another size: :class:`~formtrack.runtime.camera.sources.UnusableImage`) is skipped and
     counted: its time slot stays empty (no row) and :attr:`TrackSummary.skipped` names it.
+    A failed run leaves neither ``poses.csv`` nor the ``out`` folder if it made it.
 
     Raises
     ------
