@@ -172,3 +172,24 @@ def test_a_run_with_some_lost_samples_still_animates(run: Path, tmp_path: Path) 
     with Image.open(folder / "animation.gif") as im:
         assert im.n_frames == 7  # 0, 0.2, ..., 1.2 s
     assert not list(folder.glob(".*"))
+
+
+def test_a_full_disk_leaves_no_partial_animation(
+    run: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)],
+                          capture_output=True, check=False)  # fmt: skip
+    if done.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN)")
+    try:
+        out = mnt / "a.gif"
+        assert main(["animate", str(run), "--fps", "5", "--speed", "1", "--out", str(out)]) == 2
+        err = capfd.readouterr().err
+        assert err.count("\n") == 1 and "no space left on device" in err, err
+        assert list(mnt.iterdir()) == []
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
