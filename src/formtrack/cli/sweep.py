@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             plot=not args.no_plot,
             progress=update,
         )
+    except KeyboardInterrupt as exc:  # the pool's workers ignore SIGINT: this is the one line
+        bar.close()
+        print(f"formtrack: {str(exc) or 'interrupted'}", file=sys.stderr)
+        return 130
     finally:
         bar.close()
     if not args.quiet:
