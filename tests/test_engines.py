@@ -11,7 +11,7 @@ import pytest
 from formtrack._types import Trajectory
 from formtrack.closedloop import closed_loop
 from formtrack.formation import Formation
-from formtrack.geometry import fleet_norm
+from formtrack.geometry import fleet_norm, unused_rows
 from formtrack.laws import Law, control
 from formtrack.metrics import STEADY_STATE_FROM, compute_metrics
 from formtrack.paths import Circle, Waypoints
@@ -292,7 +292,7 @@ def _fine_reference_integral(F, path, law, z0, pieces):
         tr = simulate_exact(F, path, law, z0, tt, integrals=False)
         e_int += np.trapezoid(fleet_norm(tr.errors), tt)
         if tr.deltas is not None:
-            d_int += np.trapezoid(fleet_norm(tr.deltas), tt)
+            d_int += np.trapezoid(fleet_norm(tr.deltas, skip=unused_rows(tr.deltas)), tt)
     return e_int, d_int
 
 

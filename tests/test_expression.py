@@ -228,7 +228,7 @@ def test_scalar_gives_0d_arrays() -> None:
 
 def test_shape_is_kept_and_constants_broadcast() -> None:
     t = np.arange(12.0).reshape(3, 4)
-    for text in ("t**2", "2*pi", "log(-1)"):
+    for text in ("t**2", "2*pi", "log(2)"):
         for part in parse_expression(text).jet(t):
             assert part.shape == (3, 4)
             assert part.dtype == np.float64

@@ -33,3 +33,29 @@ class OutputError(FormtrackError, OSError):
 
     The message names the path and the reason on one line.
     """
+
+
+class ExpressionError(FormtrackError, ValueError):
+    """A path formula was rejected (syntax, a name or construct not allowed, too large).
+
+    Parameters
+    ----------
+    reason : str
+        One-line explanation that shows the offending piece of the formula.
+    """
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class NonFiniteError(FormtrackError, ArithmeticError):
+    """A run's state or a metric became NaN or infinite (a diverging or overflowing loop).
+
+    The message names the time, the robot and the likely cause (a sampling period beyond the
+    stability limit, a path that is not finite, gains too large).
+    """
+
+
+class SolverBudgetError(FormtrackError, RuntimeError):
+    """The adaptive solver used up its budget of right-hand-side evaluations."""

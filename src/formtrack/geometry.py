@@ -8,13 +8,32 @@ import numpy.typing as npt
 from formtrack._types import FloatArray
 
 
-def fleet_norm(x: npt.ArrayLike) -> FloatArray:
-    """sqrt(sum_i ||x_i||^2) over the last two axes, ignoring NaN rows.
+def fleet_norm(x: npt.ArrayLike, skip: npt.ArrayLike | None = None) -> FloatArray:
+    """sqrt(sum_i ||x_i||^2) over the last two axes; NaN and inf propagate.
 
     The norm of a stacked error vector: ``fleet_norm(e)`` is the integrand of e_tilde.
+
+    Parameters
+    ----------
+    x : (..., n, 2) array
+    skip : (n,) or (n, 2) bool mask of rows (or entries) left out by design (the deltas a law
+        does not estimate, which :func:`formtrack.estimators.velocity_estimate_errors` fills
+        with NaN), or None. Only those are left out: a NaN anywhere else makes the norm NaN.
     """
     a = np.asarray(x, dtype=np.float64)
-    out: FloatArray = np.sqrt(np.nansum(a * a, axis=(-2, -1)))
+    sq = a * a
+    if skip is not None:
+        mask = np.asarray(skip, dtype=bool)
+        sq = np.where(mask[:, None] if mask.ndim == 1 else mask, 0.0, sq)
+    out: FloatArray = np.sqrt(np.sum(sq, axis=(-2, -1)))
+    return out
+
+
+def unused_rows(x: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+    """``(n, 2)`` mask of the entries of ``x (T, n, 2)`` that are NaN at every sample: the
+    deltas a law estimates nothing for (by design), as opposed to a value that became NaN."""
+    a = np.asarray(x, dtype=np.float64)
+    out: npt.NDArray[np.bool_] = np.isnan(a).all(axis=0)
     return out
 
 

@@ -14,6 +14,10 @@ The definitions follow Section 4 of the paper:
 
 Integrals come from the engine's own accurate integration when it recorded one
 (``Trajectory.integrals``), else from the trapezoidal rule over the samples.
+
+No NaN is ever ignored: the only values left out are the delta columns a law estimates
+nothing for (NaN at every sample, by design); a NaN or inf error raises
+:class:`~formtrack.errors.NonFiniteError` naming the time and the robot.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
-from formtrack.geometry import fleet_norm, row_norms
+from formtrack.errors import NonFiniteError
+from formtrack.geometry import fleet_norm, row_norms, unused_rows
 
 #: Fraction of the horizon after which the steady state is measured.
 STEADY_STATE_FROM = 0.75
@@ -60,6 +65,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     """Metrics of ``traj`` (see the module docstring for the definitions)."""
     t = traj.t
     t_f = float(t[-1] - t[0])
+    _check_errors(traj)
     e_norm = fleet_norm(traj.errors)
     ints = traj.integrals
     if "e_norm" in ints:
@@ -70,7 +76,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     if traj.deltas is not None:
         d_int = ints.get("delta_norm")
         if d_int is None:
-            d_int = _trapezoid(fleet_norm(traj.deltas), t)
+            d_int = _trapezoid(fleet_norm(traj.deltas, skip=unused_rows(traj.deltas)), t)
         delta_tilde = float(d_int) / t_f
     per_robot = row_norms(traj.errors)  # (T, n)
     late = t >= t[0] + STEADY_STATE_FROM * t_f
@@ -100,6 +106,21 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         integration=how,
         extra=extra,
     )
+
+
+def _check_errors(traj: Trajectory) -> None:
+    """Raise NonFiniteError at the first NaN or inf error or engine integral."""
+    e = traj.errors
+    bad = ~np.isfinite(e)
+    if bad.any():
+        row, robot, _ = np.argwhere(bad)[0]
+        raise NonFiniteError(
+            f"the error of R{robot + 1} is not finite at t = {traj.t[row]:.6g} s "
+            f"(got {e[row, robot, 0]}, {e[row, robot, 1]}); the run diverged or overflowed"
+        )
+    for key, value in traj.integrals.items():
+        if not np.isfinite(value):
+            raise NonFiniteError(f"the engine's integral {key} is not finite (got {value})")
 
 
 #: Up to this many robots the distances are taken pair by pair (vectorised); above, by k-d tree.

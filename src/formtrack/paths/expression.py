@@ -23,29 +23,31 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["MAX_DEPTH", "MAX_LENGTH", "Expression", "ExpressionError", "parse_expression"]
+from formtrack.errors import ExpressionError
+
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_LENGTH",
+    "MAX_NODES",
+    "MAX_TOWER",
+    "Expression",
+    "ExpressionError",
+    "parse_expression",
+]
 
 MAX_LENGTH = 1000  # characters
 MAX_DEPTH = 100  # nesting of operations, calls or brackets
+MAX_NODES = 500  # operations, numbers and names after constant folding
+#: exp, sinh, cosh and powers with t in the exponent nested in each other at most this deep:
+#: exp(exp(t)) is allowed, exp(exp(exp(t))) leaves the float range for t > 1.6.
+MAX_TOWER = 2
+_GROWTH = ("exp", "sinh", "cosh")
+_BOUNDED = ("sin", "cos", "tanh", "atan", "atan2", "asin", "acos")
 
 FloatArray = NDArray[np.float64]
 Jet = tuple[FloatArray, FloatArray, FloatArray]
 _Ufunc = Callable[[FloatArray], FloatArray]
 _Deriv = Callable[[FloatArray, FloatArray], FloatArray]
-
-
-class ExpressionError(ValueError):
-    """A path formula was rejected.
-
-    Parameters
-    ----------
-    reason : str
-        One-line explanation that shows the offending piece of the formula.
-    """
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
 
 
 # --- function rules: g(u), then g'(u) and g''(u) from (u, g(u)) ----------------------------
@@ -179,9 +181,19 @@ def _hint(name: str, choices: tuple[str, ...] | list[str]) -> str:
     return f" (allowed: {', '.join(choices)})"
 
 
+def _tower(node: _Node) -> int:
+    """How deep exponentials of t nest in ``node`` (exp(t) is 1, exp(exp(t)) is 2); a bounded
+    function in between (sin, cos, tanh, ...) starts the count again."""
+    if node.op in _BOUNDED:
+        return 0
+    below = max((_tower(a) for a in node.args), default=0)
+    return below + (node.op in _GROWTH)
+
+
 class _Builder:
     def __init__(self, src: str) -> None:
         self.src = src
+        self.nodes = 0
 
     def piece(self, node: ast.AST) -> str:
         seg = " ".join((ast.get_source_segment(self.src, node) or type(node).__name__).split())
@@ -193,6 +205,21 @@ class _Builder:
     def build(self, node: ast.expr, depth: int) -> _Node:
         if depth > MAX_DEPTH:
             raise ExpressionError(f"expression nested deeper than {MAX_DEPTH} levels")
+        out = self.node(node, depth)
+        self.nodes += 1
+        if self.nodes > MAX_NODES:
+            raise ExpressionError(f"expression has more than {MAX_NODES} operations and numbers")
+        if out.op == "const" and not math.isfinite(out.value):
+            raise ExpressionError(f"{self.piece(node)} is not a finite number (it is {out.value})")
+        tower = _tower(out)
+        if tower > MAX_TOWER:
+            raise ExpressionError(
+                f"exponentials nested {tower} deep in {self.piece(node)}; at most {MAX_TOWER} "
+                "(exp, sinh, cosh and powers with t in the exponent)"
+            )
+        return out
+
+    def node(self, node: ast.expr, depth: int) -> _Node:
         if isinstance(node, ast.Constant):
             return self.constant(node)
         if isinstance(node, ast.Name):

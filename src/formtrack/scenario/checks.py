@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from formtrack.errors import ScenarioError
+from formtrack.errors import ExpressionError, ScenarioError
 from formtrack.paths import Formula
-from formtrack.paths.expression import ExpressionError
+from formtrack.paths.check import path_problem
 from formtrack.scenario.live import CalibrationSpec, LiveSpec
 from formtrack.scenario.messages import _rows, _show
 from formtrack.scenario.model import Scenario
 from formtrack.scenario.specs import (
     MAX_OUTPUT_ROWS,
+    MAX_RATE,
+    MAX_SAMPLES,
     CircleSpec,
     ExpressionSpec,
     LemniscateSpec,
@@ -103,6 +105,11 @@ def _check(s: Scenario) -> None:
     c = s.control
     if c.velocities == "approximate" and c.tau is None:
         raise ScenarioError("control.tau is required when control.velocities is 'approximate'")
+    if c.tau is not None and c.tau < 1.0 / MAX_RATE:
+        raise ScenarioError(
+            f"control.tau must be >= {1.0 / MAX_RATE:g} s (a filter rate 1/tau of at most "
+            f"{MAX_RATE:g} 1/s, as for k and km), got {_show(c.tau)}"
+        )
     p = s.path
     if isinstance(p, WaypointsSpec):
         _check_waypoints(p)
@@ -114,6 +121,9 @@ def _check(s: Scenario) -> None:
                 raise ScenarioError(f"path.{axis}: {exc}") from None
     sim = s.simulation
     _check_mode(s)
+    problem = _path_problem(s)
+    if problem is not None:
+        raise ScenarioError(f"path ({p.type}) over [0, {sim.t_final:g}] s: {problem}")
     if s.live is not None:
         _check_live(s, s.live)
     output_dt = s.output_dt
@@ -137,6 +147,46 @@ def _check(s: Scenario) -> None:
         raise ScenarioError(
             "simulation.method 'exact' needs a circle, line or lemniscate path, "
             f"got path.type '{p.type}'"
+        )
+
+
+_PATH_PROBLEMS: dict[tuple[str, float], str | None] = {}
+_PATH_PROBLEMS_MAX = 256
+
+
+def _path_problem(s: Scenario) -> str | None:
+    """:func:`~formtrack.paths.check.path_problem` of ``s.path``, once per path and horizon
+    (a sweep validates many variants of one path)."""
+    key = (s.path.model_dump_json(), float(s.simulation.t_final))
+    if key not in _PATH_PROBLEMS:
+        if len(_PATH_PROBLEMS) >= _PATH_PROBLEMS_MAX:
+            _PATH_PROBLEMS.clear()
+        _PATH_PROBLEMS[key] = path_problem(s.build_path(), key[1])
+    return _PATH_PROBLEMS[key]
+
+
+def max_stable_dt(s: Scenario) -> float:
+    """Supremum of the stable sampling periods (s): ``2 / max(k, km)`` (``2 / km`` for n = 1).
+
+    The closed form of :func:`formtrack.analysis.max_stable_dt` (the sampled loop's
+    eigenvalues are ``1 - k dt``, ``1 - km dt`` and ``tau / (tau + dt)``); a test keeps the
+    two equal.
+    """
+    c = s.control
+    gains = [c.km] + ([c.k] if s.n_robots > 1 else [])
+    return 2.0 / max(gains)
+
+
+def _check_stability(s: Scenario) -> None:
+    """A sampled period at or beyond the stability limit, unless ``allow_unstable``."""
+    sim = s.simulation
+    limit = max_stable_dt(s)
+    if sim.dt >= limit and not sim.allow_unstable:
+        which = "max(control.k, control.km)" if s.n_robots > 1 else "control.km"
+        raise ScenarioError(
+            f"simulation.dt must be < 2 / {which} = {limit:.6g} s (the largest stable sampling "
+            f"period, as formtrack analyze predicts), got {sim.dt:g}; set "
+            "simulation.allow_unstable: true to run it anyway"
         )
 
 
@@ -167,6 +217,12 @@ def _check_mode(s: Scenario) -> None:
                 "simulation.method applies to mode 'continuous' (the sampled engine is exact "
                 f"between samples), got {sim.method!r}"
             )
+        if sim.t_final / sim.dt > MAX_SAMPLES:
+            raise ScenarioError(
+                f"simulation.dt gives {sim.t_final / sim.dt:.3g} samples over t_final "
+                f"{sim.t_final:g} s; at most {MAX_SAMPLES:.0e} (raise dt), got {sim.dt:g}"
+            )
+        _check_stability(s)
         return
     for section, spec in (("sensing", s.sensing), ("safety", s.safety)):
         default = type(spec)()

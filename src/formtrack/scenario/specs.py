@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 Num = Annotated[float, Field(strict=True)]
 Positive = Annotated[float, Field(strict=True, gt=0)]
@@ -16,6 +16,16 @@ Row3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
 
 #: Most output rows a run may ask for (t_final / output_dt + 1).
 MAX_OUTPUT_ROWS = 10_000_000
+#: Most robots a scenario may hold: the compiled engine keeps O(n) state (about 1 KB a robot
+#: with its buffers), and analyze a sparse error system of O(n) entries.
+MAX_ROBOTS = 10_000_000
+#: Largest gain or filter rate (k, km, 1/tau), 1/s: a nanosecond time constant. Beyond it the
+#: products of gains and positions leave the precision (and at 1e308 the range) of a float.
+MAX_RATE = 1e9
+#: Longest horizon t_final and filter time constant tau (s): about 32 years.
+MAX_SECONDS = 1e9
+#: Most samples t_final / dt of a sampled run (the reference engine keeps two floats a sample).
+MAX_SAMPLES = 100_000_000
 
 
 class _Spec(BaseModel):
@@ -35,7 +45,10 @@ class LayoutSpec(_Spec):
     heading: Num = 0.0
 
 
-FleetCount = Annotated[int, Field(strict=True, ge=1)]
+FleetCount = Annotated[int, Field(strict=True, ge=1, le=MAX_ROBOTS)]
+Rate = Annotated[float, Field(strict=True, gt=0, le=MAX_RATE)]
+Seconds = Annotated[float, Field(strict=True, gt=0, le=MAX_SECONDS)]
+TimeConstant = Annotated[float, Field(strict=True, gt=0, le=MAX_SECONDS)]  # >= 1/MAX_RATE: checks
 
 
 class PointRobotsSpec(_Spec):
@@ -130,23 +143,37 @@ class ControlSpec(_Spec):
 
     law: Literal["gamma1", "gamma2", "none"] = "gamma1"
     velocities: Literal["exact", "approximate"] = "exact"
-    k: Positive = 1.0
-    km: Positive = 1.0
-    tau: Positive | None = None
+    k: Rate = 1.0
+    km: Rate = 1.0
+    tau: TimeConstant | None = None
     filter_init: Literal["zero", "measured"] = "zero"
 
 
 class SimulationSpec(_Spec):
-    """``simulation``: engine, horizon and output grid."""
+    """``simulation``: engine, horizon and output grid.
+
+    ``allow_unstable: true`` runs a sampled scenario whose period is beyond the stability limit
+    ``dt < 2 / max(k, km)`` (refused otherwise); it is written out only when set.
+    """
 
     mode: Literal["continuous", "sampled"] = "continuous"
-    t_final: Positive = 40.0
+    t_final: Seconds = 40.0
     dt: Positive = 0.008
     output_dt: Positive | None = None
     method: Literal["auto", "exact", "RK45", "DOP853", "Radau", "BDF", "LSODA"] = "auto"
     rtol: Positive = 1e-9
     atol: Positive = 1e-11
     engine: Literal["auto", "reference", "compiled"] = "auto"
+    allow_unstable: Annotated[bool, Field(strict=True)] = False
+
+    @model_serializer(mode="wrap")
+    def _drop_defaults(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # allow_unstable appears in a resolved scenario only when it is set, so the scenario
+        # files of ordinary runs stay as they were.
+        out: dict[str, Any] = handler(self)
+        if not self.allow_unstable:
+            out.pop("allow_unstable", None)
+        return out
 
 
 class SensingSpec(_Spec):

@@ -20,16 +20,22 @@ import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
 from formtrack._types import FloatArray, Trajectory
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, SolverBudgetError
 from formtrack.estimators import dirty_derivative, initial_filter_state, velocity_estimate_errors
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
 from formtrack.laws import Law, control
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
+from formtrack.sim.finite import Loop, check_state
 
 #: solve_ivp methods a scenario may name; "auto" picks by stiffness.
 SOLVERS = ("auto", "RK45", "DOP853", "Radau", "BDF", "LSODA")
+
+#: Most right-hand-side evaluations a run may take (each one point or one Jacobian column
+#: batch); the paper's presets take under 10^5. A path or loop the solver cannot resolve
+#: shrinks its steps without end: this turns that into an error.
+MAX_RHS_EVALUATIONS = 5_000_000
 
 # Beyond this many fastest time constants per run, an explicit method pays for stability
 # rather than accuracy, so "auto" switches to an implicit one.
@@ -58,6 +64,7 @@ class _Loop:
         self.d = model.state_dim
         self.est = law.estimated_robots(formation)
         self.n_est = int(self.est.sum())
+        self.unestimated = ~np.append(self.est, True)  # delta rows NaN by design
         self.approx = law.approximate
         self.size = self.d * self.n + (2 * self.n_est + 2 if self.approx else 0) + 2
 
@@ -103,7 +110,11 @@ class _Loop:
         if self.approx:
             phi = extras["phi"][..., self.est, :]
             parts += [phi.reshape(*phi.shape[:-2], -1), extras["phi_m"]]
-        d_norm = fleet_norm(deltas) if deltas is not None else np.zeros(u.shape[:-2])
+        d_norm = (
+            fleet_norm(deltas, skip=self.unestimated)
+            if deltas is not None
+            else np.zeros(u.shape[:-2])
+        )
         parts += [fleet_norm(e)[..., None], d_norm[..., None]]
         return np.moveaxis(np.concatenate(parts, axis=-1), -1, 0)
 
@@ -132,6 +143,7 @@ def simulate_continuous(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     progress: Callable[[float], None] | None = None,
+    budget: int = MAX_RHS_EVALUATIONS,
 ) -> Trajectory:
     """Integrate the closed loop and sample it on ``t``.
 
@@ -145,12 +157,20 @@ def simulate_continuous(
     method : a name of :data:`SOLVERS`
     rtol, atol : solver tolerances
     progress : called with the solver's time now and then (for a progress bar)
+    budget : most right-hand-side evaluations (:data:`MAX_RHS_EVALUATIONS`)
 
     Returns
     -------
     Trajectory
         ``integrals`` holds ``e_norm`` (and ``delta_norm`` with approximate velocities) over
         ``[0, t[-1]]``.
+
+    Raises
+    ------
+    NonFiniteError
+        A state or rate is NaN or infinite (the message names the time, robot and cause).
+    SolverBudgetError
+        The solver used more than ``budget`` evaluations.
     """
     tt = np.asarray(t, dtype=np.float64)
     if tt.ndim != 1 or tt.shape[0] < 2 or tt[0] != 0.0:
@@ -163,12 +183,24 @@ def simulate_continuous(
         raise FormtrackError(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
 
     seen = [0.0]
+    calls = [0]
+    guard = Loop(formation, path, law)
 
     def fun(ti: float, y: FloatArray) -> FloatArray:
         if progress is not None and ti > seen[0]:
             seen[0] = ti
             progress(ti)
-        return loop.rhs(ti, y)
+        calls[0] += 1
+        if calls[0] > budget:
+            raise SolverBudgetError(
+                f"the {solver} solver took more than {budget} right-hand-side evaluations and "
+                f"reached only t = {ti:.6g} s of {tt[-1]:g} (a path or loop faster than "
+                f"rtol {rtol:g} can follow; raise simulation.rtol or try mode 'sampled')"
+            )
+        check_state(ti, loop.unpack(y)[0], guard)
+        rates = loop.rhs(ti, y)
+        check_state(ti, loop.unpack(rates)[0], guard, "rate")
+        return rates
 
     sol = solve_ivp(
         fun,

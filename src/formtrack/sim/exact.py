@@ -27,6 +27,7 @@ from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
 from formtrack.laws import Law
 from formtrack.paths import Path, PolyHarmonic
+from formtrack.sim.finite import Loop, check_state
 
 
 def _particular(loop: LinearLoop, h: PolyHarmonic) -> Callable[[FloatArray], FloatArray]:
@@ -114,17 +115,20 @@ def simulate_exact(
     loop = closed_loop(formation, law)
     m0 = path.jet(0.0)[0]
     x0 = loop.initial_state(np.asarray(z0, dtype=np.float64), m0, law)
-    X = linear_response(loop, h, x0, tt)
+    with np.errstate(all="ignore"):  # an overflow is reported by check_state
+        X = linear_response(loop, h, x0, tt)
+    check_state(tt, X[:, : formation.n], Loop(formation, law, path))
     traj = _record(loop, formation, path, law, tt, X)
     if not integrals:
         return traj
     xp = _particular(loop, h)
     x_h0 = x0 - xp(np.zeros(()))
+    unestimated = ~np.append(loop.estimated, True)  # delta rows NaN by design
 
     def integrand(s: float) -> FloatArray:
         Xs = (expm(loop.A * s) @ x_h0 + xp(np.asarray(s)))[None]
         r = _record(loop, formation, path, law, np.array([s]), Xs)
-        dn = 0.0 if r.deltas is None else float(fleet_norm(r.deltas)[0])
+        dn = 0.0 if r.deltas is None else float(fleet_norm(r.deltas, skip=unestimated)[0])
         return np.array([float(fleet_norm(r.errors)[0]), dn])
 
     t_f = float(tt[-1])

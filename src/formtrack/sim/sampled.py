@@ -30,6 +30,7 @@ from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
 from formtrack.safety import avoidance, min_distance
 from formtrack.sensing import Sensing, measure_points, measure_poses
+from formtrack.sim.finite import Loop, check_state
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,7 @@ def simulate_sampled(
     steps = round(t_final / dt)
     n = formation.n
     est = law.estimated_robots(formation)
+    unestimated = ~np.append(est, True)  # delta rows the law leaves NaN by design
     tau = float(law.tau) if law.approximate and law.tau is not None else 0.0
     states = np.array(initial, dtype=np.float64)
 
@@ -167,7 +169,7 @@ def simulate_sampled(
         deltas = None
         if law.approximate:
             deltas = velocity_estimate_errors(formation, phi, phi_m, dm, est)
-            d_norm[k] = fleet_norm(deltas)
+            d_norm[k] = fleet_norm(deltas, skip=unestimated)
         if out < T and rows[out] == k:
             rec_states[out], rec_cmd[out], rec_ubar[out], rec_err[out] = states, command, u_bar, e
             rec_meas[out] = seen if seen is not None else np.nan
@@ -179,6 +181,7 @@ def simulate_sampled(
             progress(t)
         if k < steps:
             states = robot.step(states, command, dt)
+            check_state((k + 1) * dt, states, Loop(formation, law, path, dt))  # issue 10
 
     t_all = np.arange(steps + 1) * dt
     t_rec = rows.astype(np.float64) * dt

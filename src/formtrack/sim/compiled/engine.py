@@ -45,6 +45,7 @@ from formtrack.sim.compiled import lanes
 from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
+from formtrack.sim.finite import check_batch
 
 #: Fraction of the horizon after which the steady-state amplitude is measured (the value of
 #: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
@@ -391,7 +392,7 @@ def simulate_scenarios(
     shared = offsets[0] if same else np.stack([np.broadcast_to(o, links) for o in offsets])
     initial = [s.initial_states() for s in scenarios]
     sim = first.simulation
-    return simulate_batch(
+    result = simulate_batch(
         shared,
         _shared_paths(scenarios),
         [s.build_law() for s in scenarios],
@@ -406,6 +407,8 @@ def simulate_scenarios(
         threads=threads,
         progress=progress,
     )
+    check_batch(result, scenarios)  # NaN or inf states: one line naming time, robot, cause
+    return result
 
 
 def _shared_paths(scenarios: Sequence[Scenario]) -> list[Path]:
