@@ -152,15 +152,28 @@ def max_stable_dt_bisection(
     """
     lo = 0.0
     top = 10.0 / min(float(law.k), float(law.km)) if hi is None else float(hi)
-    if spectral_radius_numerical(formation, law, top) < 1.0:
+    if _numerically_stable(formation, law, top):
         raise ValueError(f"dt = {top:g} is stable; pass a larger hi")
     while top - lo > rtol * top:
         mid = 0.5 * (lo + top)
-        if spectral_radius_numerical(formation, law, mid) < 1.0:
+        if _numerically_stable(formation, law, mid):
             lo = mid
         else:
             top = mid
     return lo
+
+
+def _numerically_stable(formation: Formation, law: Law, dt: float) -> bool:
+    """Spectral radius < 1, or exactly 1 only because the slowest mode ``1 - rate dt`` rounds
+    to 1 (a gain ratio beyond 1/eps, e.g. k = 1e17 with km = 1, or tau = 1e20): without this
+    the bisection would shrink towards dt = 0."""
+    radius = spectral_radius_numerical(formation, law, dt)
+    if radius < 1.0:
+        return True
+    rates = [float(law.k), float(law.km)]
+    if law.approximate and law.tau is not None:
+        rates.append(1.0 / (float(law.tau) + dt))
+    return radius == 1.0 and 1.0 - min(rates) * dt == 1.0
 
 
 def stability_map(

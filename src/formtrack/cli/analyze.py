@@ -12,7 +12,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import check_writable, os_error_line
 
 
 def add_analyze_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -27,6 +28,10 @@ def add_analyze_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--plot", type=Path, metavar="DIR", default=None,
         help="write Bode, string-stability and stability-map figures into DIR",
     )  # fmt: skip
+    a.add_argument(
+        "--force", action="store_true",
+        help="with --plot: write into DIR even if it is not empty (the figures are replaced)",
+    )  # fmt: skip
     a.set_defaults(func=_cmd_analyze)
     return a
 
@@ -36,14 +41,19 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     from formtrack.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    if args.plot is not None and args.plot.exists() and not args.plot.is_dir():
-        raise FormtrackError(f"--plot {args.plot}: exists and is not a folder")
+    if args.plot is not None:
+        check_plot_folder(args.plot, args.force)
     result = analyze(scenario)
     written: list[Path] = []
     if args.plot is not None:
         from formtrack.plotting.analysis import write_analysis_plots
 
-        written = write_analysis_plots(scenario, args.plot)
+        try:
+            written = write_analysis_plots(scenario, args.plot)
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise OutputError(f"--plot {os_error_line(args.plot, exc)}") from None
     if args.json:
         if written:
             result["plots"] = [str(p) for p in written]
@@ -51,6 +61,18 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     else:
         print(summary(result, written))
     return 0
+
+
+def check_plot_folder(folder: Path, force: bool) -> None:
+    """Refuse, before the work, a ``--plot`` folder that is a file, holds anything (unless
+    ``force``) or cannot be written."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--plot {folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()) and not force:
+        raise FormtrackError(
+            f"--plot {folder}: folder exists and is not empty; pass --force to replace its figures"
+        )
+    check_writable(folder, what="--plot")
 
 
 #: Per-robot values printed in full up to this many; beyond, the first and last few.

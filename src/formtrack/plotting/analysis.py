@@ -20,6 +20,7 @@ from formtrack.analysis.discrete import max_stable_dt, stability_map
 from formtrack.analysis.links import chain_response
 from formtrack.analysis.report import frequency_grid
 from formtrack.analysis.string_stability import chain_gains
+from formtrack.files import atomic_output
 from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.paths import Circle
@@ -274,6 +275,7 @@ def write_analysis_plots(scenario: Scenario, folder: Path) -> list[Path]:
     written = []
     for name, fig in figures.items():
         target = folder / f"{name}.png"
-        fig.savefig(target, dpi=_DPI)
+        with atomic_output(target) as tmp:  # never a half-written figure
+            fig.savefig(tmp, dpi=_DPI, format="png")
         written.append(target)
     return written

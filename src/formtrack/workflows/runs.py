@@ -15,9 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
+from formtrack.files import atomic_write_text
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.scenario import Scenario
 from formtrack.sim import choose_engine, simulate
@@ -31,6 +33,11 @@ from formtrack.workflows.records import (
 )
 
 FIGURES_DIR = "figures"
+#: Above this many robots the per-robot metrics go to :data:`PER_ROBOT_FILE`, not metrics.json.
+PER_ROBOT_JSON_MAX_N = 10_000
+PER_ROBOT_FILE = "metrics_per_robot.csv"
+#: The per-robot lists of :class:`~formtrack.metrics.Metrics`, in the side file's column order.
+PER_ROBOT_KEYS = ("steady_state_amplitude", "rms_error")
 
 
 @dataclass(frozen=True)
@@ -121,7 +128,7 @@ def run_scenario(
             "solver": traj.metadata.get("solver"),
             "wall_time_s": wall,
         }
-        write_json(info, staging / METRICS_FILE)
+        write_json(write_per_robot(info, staging), staging / METRICS_FILE)
         (staging / SCENARIO_FILE).write_text(scenario.to_yaml(), encoding="utf-8")
         if figures:
             from formtrack.plotting.figures import save_run_figures
@@ -131,6 +138,27 @@ def run_scenario(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return RunResult(folder, scenario, traj, metrics, wall)
+
+
+def write_per_robot(info: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``info`` for metrics.json, with the per-robot lists moved to a side file when large.
+
+    Up to :data:`PER_ROBOT_JSON_MAX_N` robots ``info`` is returned as it is. Above, the lists
+    of :data:`PER_ROBOT_KEYS` are written to ``folder / PER_ROBOT_FILE`` (columns ``robot``
+    (1..n) and the keys, floats as Python's shortest round-trip repr) and replaced in the
+    returned dict by ``"per_robot": PER_ROBOT_FILE``.
+    """
+    columns = [info.get(key) for key in PER_ROBOT_KEYS]
+    if not all(isinstance(c, list) for c in columns) or len(columns[0]) <= PER_ROBOT_JSON_MAX_N:
+        return info
+    lines = [",".join(("robot", *PER_ROBOT_KEYS))]
+    lines += [
+        ",".join([str(i), *map(repr, row)]) for i, row in enumerate(zip(*columns, strict=True), 1)
+    ]
+    atomic_write_text(folder / PER_ROBOT_FILE, "\n".join(lines) + "\n")
+    out = {k: v for k, v in info.items() if k not in PER_ROBOT_KEYS}
+    out["per_robot"] = PER_ROBOT_FILE
+    return out
 
 
 def _move_into_place(staging: Path, folder: Path) -> None:
@@ -162,19 +190,21 @@ class MetricsResult:
 def batch_metrics(result: BatchResult, b: int = 0) -> Metrics:
     """Member ``b`` of a compiled batch run as :class:`~formtrack.metrics.Metrics`.
 
-    Fleets above the engine's per-robot limit get empty per-robot lists; the largest
-    amplitude is in ``extra["steady_state_amplitude_max"]`` either way.
+    ``result`` must hold the per-robot metrics (the engine's default); the largest amplitude
+    is also in ``extra["steady_state_amplitude_max"]``.
     """
     amp = result.steady_state_amplitude
     rms = result.rms_error
+    if amp is None or rms is None:
+        raise ValueError("batch_metrics needs a batch run with per_robot=True")
     dt_ = result.delta_tilde
     return Metrics(
         e_tilde=float(result.e_tilde[b]),
         delta_tilde=None if dt_ is None else float(dt_[b]),
         final_error_norm=float(result.final_error_norm[b]),
-        steady_state_amplitude=[] if amp is None else [float(a) for a in amp[b]],
+        steady_state_amplitude=amp[b].tolist(),
         max_error_norm=float(result.max_error_norm[b]),
-        rms_error=[] if rms is None else [float(r) for r in rms[b]],
+        rms_error=rms[b].tolist(),
         t_final=result.t_final,
         n_robots=result.n_robots,
         integration="trapezoid over every sample",
@@ -233,7 +263,7 @@ def run_metrics(
             "engine": engine,
             "wall_time_s": wall,
         }
-        write_json(info, staging / METRICS_FILE)
+        write_json(write_per_robot(info, staging), staging / METRICS_FILE)
         _move_into_place(staging, folder)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

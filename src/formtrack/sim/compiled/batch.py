@@ -28,7 +28,7 @@ class BatchResult:
     final_error_norm : (B,) ``||e(t_f)||``, m
     max_error_norm : (B,) max ``||e||`` over the output rows, m
     steady_state_amplitude_max : (B,) max over robots of ``max ||e_i||`` for t >= 0.75 t_f, m
-    steady_state_amplitude : (B, n) or None, per robot (None above :data:`PER_ROBOT_MAX_N`)
+    steady_state_amplitude : (B, n) or None, per robot (None when run with ``per_robot=False``)
     rms_error : (B, n) or None, per robot RMS of ``||e_i||`` over the output rows, m
     min_inter_robot_distance : (B,) smallest distance between two robots' (x, y), m (NaN when
         distance checks are off)

@@ -54,8 +54,6 @@ STEADY_STATE_FROM = 0.75
 PAIRS_MAX_N = 16
 #: Samples between distance checks for larger fleets.
 DEFAULT_DISTANCE_EVERY = 1000
-#: Per-robot metrics (amplitude and RMS of every robot) up to this many robots.
-PER_ROBOT_MAX_N = 100_000
 #: Robots per cache block of the general tile and of the fused point-robot tile, and samples
 #: per tile of the chain pipeline (at most).
 BLOCK = 512
@@ -140,7 +138,7 @@ def simulate_batch(
     quantization : the sensor's position grid (m, 0 = ideal), or one per member
     output_every : output grid in samples (records and the metrics taken on rows)
     record : keep states, commands, errors and deltas on the output grid
-    per_robot : keep per-robot amplitude and RMS (default: up to :data:`PER_ROBOT_MAX_N` robots)
+    per_robot : keep per-robot amplitude and RMS (default True: O(n) memory, for every n)
     distance_every : samples between distance checks (default: every sample up to
         :data:`BLOCK` robots, else :data:`DEFAULT_DISTANCE_EVERY`); 0 turns them off
     threads : numba threads (default: numba's, i.e. the cores)
@@ -172,7 +170,7 @@ def simulate_batch(
     oe = int(output_every)
     if oe < 1 or steps % oe:
         raise ValueError(f"output_every must divide the {steps} samples, got {output_every}")
-    per_robot = n <= PER_ROBOT_MAX_N if per_robot is None else per_robot
+    per_robot = True if per_robot is None else per_robot
     dist_every = distance_every
     if dist_every is None:
         dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
