@@ -13,6 +13,7 @@ solvers' finite-difference Jacobians one call.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -20,22 +21,24 @@ import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
 from formtrack._types import FloatArray, Trajectory
-from formtrack.errors import FormtrackError, SolverBudgetError
+from formtrack.errors import FormtrackError, NonFiniteError, SolverBudgetError
 from formtrack.estimators import dirty_derivative, initial_filter_state, velocity_estimate_errors
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm
 from formtrack.laws import Law, control
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Path
-from formtrack.sim.finite import Loop, check_state
+from formtrack.sim.finite import Loop, check_state, likely_cause
 
 #: solve_ivp methods a scenario may name; "auto" picks by stiffness.
 SOLVERS = ("auto", "RK45", "DOP853", "Radau", "BDF", "LSODA")
 
-#: Most right-hand-side evaluations a run may take (each one point or one Jacobian column
-#: batch); the paper's presets take under 10^5. A path or loop the solver cannot resolve
-#: shrinks its steps without end: this turns that into an error.
-MAX_RHS_EVALUATIONS = 5_000_000
+#: Budget of right-hand-side evaluations (each one state, or one vectorised Jacobian): this
+#: many, plus RHS_EVALUATIONS_PER_SECOND per simulated second. The paper's presets take
+#: under 5 000 for 40 s (about 100 a second); a path or loop the solver cannot resolve would
+#: shrink its steps without end, and the budget turns that into an error.
+RHS_EVALUATIONS = 50_000
+RHS_EVALUATIONS_PER_SECOND = 2_000
 
 # Beyond this many fastest time constants per run, an explicit method pays for stability
 # rather than accuracy, so "auto" switches to an implicit one.
@@ -143,7 +146,7 @@ def simulate_continuous(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     progress: Callable[[float], None] | None = None,
-    budget: int = MAX_RHS_EVALUATIONS,
+    budget: int | None = None,
 ) -> Trajectory:
     """Integrate the closed loop and sample it on ``t``.
 
@@ -157,7 +160,8 @@ def simulate_continuous(
     method : a name of :data:`SOLVERS`
     rtol, atol : solver tolerances
     progress : called with the solver's time now and then (for a progress bar)
-    budget : most right-hand-side evaluations (:data:`MAX_RHS_EVALUATIONS`)
+    budget : most right-hand-side evaluations; default :data:`RHS_EVALUATIONS` plus
+        :data:`RHS_EVALUATIONS_PER_SECOND` per second of ``t[-1]``
 
     Returns
     -------
@@ -182,6 +186,8 @@ def simulate_continuous(
     if solver not in SOLVERS:
         raise FormtrackError(f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}")
 
+    if budget is None:
+        budget = RHS_EVALUATIONS + int(RHS_EVALUATIONS_PER_SECOND * float(tt[-1]))
     seen = [0.0]
     calls = [0]
     guard = Loop(formation, path, law)
@@ -197,9 +203,14 @@ def simulate_continuous(
                 f"reached only t = {ti:.6g} s of {tt[-1]:g} (a path or loop faster than "
                 f"rtol {rtol:g} can follow; raise simulation.rtol or try mode 'sampled')"
             )
-        check_state(ti, loop.unpack(y)[0], guard)
         rates = loop.rhs(ti, y)
-        check_state(ti, loop.unpack(rates)[0], guard, "rate")
+        if not (math.isfinite(y.sum()) and math.isfinite(rates.sum())):
+            check_state(ti, loop.unpack(y)[0], guard)
+            check_state(ti, loop.unpack(rates)[0], guard, "rate")
+            raise NonFiniteError(
+                f"the velocity filters' state is not finite at t = {ti:.6g} s; likely cause: "
+                f"{likely_cause(guard, ti)}"
+            )
         return rates
 
     sol = solve_ivp(

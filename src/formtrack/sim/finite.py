@@ -47,7 +47,11 @@ class Loop:
 
 
 def check_state(
-    t: float | npt.ArrayLike, values: npt.ArrayLike, loop: Loop, what: str = "state"
+    t: float | npt.ArrayLike,
+    values: npt.ArrayLike,
+    loop: Loop,
+    what: str = "state",
+    by: bool = False,
 ) -> None:
     """Raise :class:`~formtrack.errors.NonFiniteError` if ``values`` holds NaN or inf.
 
@@ -58,11 +62,11 @@ def check_state(
         times, shape ``(T, ..., n, d)``
     loop : the run, to name the likely cause
     what : what ``values`` are, for the message ("state", "rate", "error")
+    by : the values were not followed sample by sample: say "by t", not "at t"
     """
     a = np.asarray(values, dtype=np.float64)
-    with np.errstate(all="ignore"):
-        if math.isfinite(float(np.sum(a))):  # one pass; an overflowing sum falls through
-            return
+    if math.isfinite(a.sum()):  # one fast pass; a sum that overflows falls through
+        return
     bad = ~np.isfinite(a)
     if not bad.any():
         return
@@ -72,7 +76,8 @@ def check_state(
     robot = int(first[-2])
     value = float(a[tuple(first)])
     raise NonFiniteError(
-        f"the {what} of R{robot + 1} is not finite at t = {at:.6g} s (got {value}); likely "
+        f"the {what} of R{robot + 1} is not finite {'by' if by else 'at'} t = {at:.6g} s "
+        f"(got {value}); likely "
         f"cause: {likely_cause(loop, at)}"
     )
 
@@ -117,7 +122,7 @@ def check_batch(result: BatchResult, scenarios: Sequence[Scenario]) -> None:
         loop = Loop(s.build_formation(), s.build_law(), s.build_path(), s.simulation.dt)
         if records is not None and result.times is not None:
             check_state(result.times, records, loop)
-        check_state(result.t_final, finals, loop)
+        check_state(result.t_final, finals, loop, by=True)
         if not all(math.isfinite(float(p)) for p in parts):
             raise NonFiniteError(
                 f"the error metrics are not finite by t = {result.t_final:g} s; likely cause: "

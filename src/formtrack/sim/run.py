@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 
+import numpy as np
+
 from formtrack._types import Trajectory
 from formtrack.errors import FormtrackError
 from formtrack.models import PointModel
@@ -132,6 +134,16 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> Trajectory
     -------
     Trajectory
         With ``metadata["scenario"]`` set to the scenario's name.
+
+    Raises
+    ------
+    NonFiniteError
+        A state became NaN or infinite (the time, the robot and the likely cause).
+    SolverBudgetError
+        The continuous engine's solver used up its budget of evaluations.
     """
-    traj = ENGINES[choose_engine(scenario)](scenario, progress)
+    # A diverging run overflows on its way to inf: no numpy warnings, the engines' finite
+    # check (formtrack.sim.finite) turns the first non-finite state into one error line.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        traj = ENGINES[choose_engine(scenario)](scenario, progress)
     return replace(traj, metadata={**traj.metadata, "scenario": scenario.name})
