@@ -74,9 +74,17 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         e_int, how = _trapezoid(e_norm, t), "trapezoid"
     delta_tilde = None
     if traj.deltas is not None:
+        unused = unused_rows(traj.deltas)  # NaN by design: deltas the law does not estimate
+        bad = ~np.isfinite(traj.deltas) & ~unused
+        if bad.any():
+            row, col, _ = np.argwhere(bad)[0]
+            raise NonFiniteError(
+                f"delta_{col + 1} (a velocity-estimate error) is not finite at t = "
+                f"{t[row]:.6g} s (got {traj.deltas[row, col, 0]}, {traj.deltas[row, col, 1]})"
+            )
         d_int = ints.get("delta_norm")
         if d_int is None:
-            d_int = _trapezoid(fleet_norm(traj.deltas, skip=unused_rows(traj.deltas)), t)
+            d_int = _trapezoid(fleet_norm(traj.deltas, skip=unused), t)
         delta_tilde = float(d_int) / t_f
     per_robot = row_norms(traj.errors)  # (T, n)
     late = t >= t[0] + STEADY_STATE_FROM * t_f

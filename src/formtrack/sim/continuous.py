@@ -190,7 +190,7 @@ def simulate_continuous(
         budget = RHS_EVALUATIONS + int(RHS_EVALUATIONS_PER_SECOND * float(tt[-1]))
     seen = [0.0]
     calls = [0]
-    guard = Loop(formation, path, law)
+    guard = Loop(formation, law, path)
 
     def fun(ti: float, y: FloatArray) -> FloatArray:
         if progress is not None and ti > seen[0]:
