@@ -165,8 +165,11 @@ def test_sampled_unstable_run_names_time_robot_and_the_stable_limit() -> None:
 def test_sampled_path_not_finite_names_the_path() -> None:
     law = Law("gamma1", "exact", 1.3, 0.7)
     path = Formula.parse("1/(t - 1)", "0.5")  # a pole the sample at t = 1 s hits exactly
-    with np.errstate(all="ignore"), pytest.raises(
-        NonFiniteError, match=r"at t = 1\.25 s .*the path is not usable: \|d2x/dt2\| reaches"
+    with (
+        np.errstate(all="ignore"),
+        pytest.raises(
+            NonFiniteError, match=r"at t = 1\.25 s .*the path is not usable: \|d2x/dt2\| reaches"
+        ),
     ):
         simulate_sampled(_formation(), path, law, Z0, 3.0, 0.25)
 
@@ -175,8 +178,11 @@ def test_sampled_path_not_finite_names_the_path() -> None:
 def test_huge_gains_overflow_is_named(engine: str) -> None:
     law = Law("gamma1", "exact", 1e308, 0.7)
     t = np.linspace(0.0, 2.0, 21)
-    with np.errstate(all="ignore"), pytest.raises(
-        NonFiniteError, match=r"R\d is not finite at t = .*gains too large \(k = 1e\+308"
+    with (
+        np.errstate(all="ignore"),
+        pytest.raises(
+            NonFiniteError, match=r"R\d is not finite at t = .*gains too large \(k = 1e\+308"
+        ),
     ):
         if engine == "continuous":
             simulate_continuous(_formation(), CIRCLE, law, Z0, t)
@@ -270,7 +276,11 @@ BAD_PATHS = [
     (Circle(np.array([3.0, 3.0]), 2.0, 3e4), 1.0, r"\|d2x/dt2\| reaches 1.8e\+09 m/s\^2"),
     (Lemniscate(np.array([0.0, 0.0]), 3e9, 0.2), 5.0, r"\|x\(t\)\| reaches"),
     (Line(np.array([0.0, 0.0]), np.array([0.0, 2e9])), 5.0, r"\|dy/dt\| reaches 2e\+09 m/s"),
-    (Waypoints(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [0.0, 3e9]])), 5.0, r"\|dy/dt\| reaches 3e\+09"),
+    (
+        Waypoints(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [0.0, 3e9]])),
+        5.0,
+        r"\|dy/dt\| reaches 3e\+09",
+    ),
 ]
 
 

@@ -338,7 +338,9 @@ def test_prop1_decay_rate(name, k, km, params, chain5, z0, circle):
 def test_prop2_line_errors_and_deltas_converge_exponentially(name, init, chain5, z0, line):
     t = np.linspace(0.0, 40.0, 801)
     tr = simulate_exact(chain5, line, _law(name, "approximate", init=init), z0, t, integrals=False)
-    total = np.sqrt(fleet_norm(tr.errors) ** 2 + fleet_norm(tr.deltas, skip=unused_rows(tr.deltas)) ** 2)
+    total = np.sqrt(
+        fleet_norm(tr.errors) ** 2 + fleet_norm(tr.deltas, skip=unused_rows(tr.deltas)) ** 2
+    )
     assert total[-1] < 1e-7 * total[0]
     late = (t >= 20.0) & (t <= 38.0)
     rate = -np.polyfit(t[late], np.log(total[late]), 1)[0]

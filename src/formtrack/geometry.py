@@ -33,7 +33,7 @@ def unused_rows(x: npt.ArrayLike) -> npt.NDArray[np.bool_]:
     """``(n, 2)`` mask of the entries of ``x (T, n, 2)`` that are NaN at every sample: the
     deltas a law estimates nothing for (by design), as opposed to a value that became NaN."""
     a = np.asarray(x, dtype=np.float64)
-    out: npt.NDArray[np.bool_] = np.isnan(a).all(axis=0)
+    out: npt.NDArray[np.bool_] = np.asarray(np.isnan(a).all(axis=0))
     return out
 
 

@@ -149,11 +149,12 @@ def write_per_robot(info: dict[str, Any], folder: Path) -> dict[str, Any]:
     returned dict by ``"per_robot": PER_ROBOT_FILE``.
     """
     columns = [info.get(key) for key in PER_ROBOT_KEYS]
-    if not all(isinstance(c, list) for c in columns) or len(columns[0]) <= PER_ROBOT_JSON_MAX_N:
+    lists = [c for c in columns if isinstance(c, list)]
+    if len(lists) < len(columns) or len(lists[0]) <= PER_ROBOT_JSON_MAX_N:
         return info
     lines = [",".join(("robot", *PER_ROBOT_KEYS))]
     lines += [
-        ",".join([str(i), *map(repr, row)]) for i, row in enumerate(zip(*columns, strict=True), 1)
+        ",".join([str(i), *map(repr, row)]) for i, row in enumerate(zip(*lists, strict=True), 1)
     ]
     atomic_write_text(folder / PER_ROBOT_FILE, "\n".join(lines) + "\n")
     out = {k: v for k, v in info.items() if k not in PER_ROBOT_KEYS}
