@@ -119,7 +119,7 @@ REFUSED = [
     (
         {"robots": {"model": "point", "count": 10**12, "layout": {"spacing": [0.5, 0]}},
          "formation": {"repeat": [-0.5, 0]}},
-        "robots.count must be <= 10000000, got 1000000000000",
+        "robots.count must be <= 2000000, got 1000000000000",
     ),
 ]  # fmt: skip
 

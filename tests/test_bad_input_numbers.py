@@ -77,7 +77,7 @@ BOUNDS = [
     (
         {"robots": {"model": "point", "count": 10**12, "layout": {"spacing": [1.0, 0.0]}},
          "formation": {"repeat": [-0.5, 0.0]}},
-        "robots.count must be <= 10000000, got 1000000000000",
+        "robots.count must be <= 2000000, got 1000000000000",
     ),
     (
         {"simulation": {"mode": "sampled", "t_final": 40.0, "dt": 2.5}},
@@ -93,6 +93,31 @@ BOUNDS = [
         "simulation.dt gives 1e+09 samples over t_final 100000 s; at most 1e+08",
     ),
 ]  # fmt: skip
+
+
+SIZES = [
+    ({"robots": {"model": "point", "initial": [[0.0, 0.0], [1e300, 1.0], [2.0, 2.0]]}},
+     "robots.initial[1] must lie within 1e+09 m of the origin, got [1e+300, 1]"),
+    ({"robots": {"model": "point", "count": 3, "layout": {"spacing": [1e308, 0.0]}},
+      "formation": {"repeat": [-0.5, 0.0]}},
+     "robots.layout: R3 must lie within 1e+09 m of the origin, got [inf, 0]"),
+    ({"formation": {"offsets": [[1e308, 0.0], [1e308, 0.0]]}},
+     "formation.offsets must keep every robot within 1e+09 m of the leader"),
+    ({"robots": {"model": "point", "count": 3000, "layout": {"spacing": [0.5, 0.0]}},
+      "formation": {"repeat": [-4e5, 3e5]}},
+     "formation.repeat must keep every robot within 1e+09 m of the leader (the sum of the "
+     "offsets down the chain), got 1.2e+09 m"),
+]  # fmt: skip
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize(("sections", "message"), SIZES)
+def test_positions_and_formations_are_bounded(sections: dict[str, Any], message: str) -> None:
+    d = copy.deepcopy(BASE)
+    d.update(copy.deepcopy(sections))
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d)
+    assert message in str(info.value)
 
 
 @pytest.mark.parametrize(("sections", "message"), BOUNDS)

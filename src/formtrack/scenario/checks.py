@@ -6,13 +6,14 @@ import numpy as np
 
 from formtrack.errors import ExpressionError, ScenarioError
 from formtrack.paths import Formula
-from formtrack.paths.check import path_problem
+from formtrack.paths.check import MAX_PATH_VALUE, path_problem
 from formtrack.scenario.live import CalibrationSpec, LiveSpec
 from formtrack.scenario.messages import _rows, _show
 from formtrack.scenario.model import Scenario
 from formtrack.scenario.specs import (
     MAX_OUTPUT_ROWS,
     MAX_RATE,
+    MAX_ROBOTS,
     MAX_SAMPLES,
     CircleSpec,
     ExpressionSpec,
@@ -51,6 +52,38 @@ def _check_fleet(s: Scenario) -> None:
     if f.offsets is None and f.repeat is None:
         raise ScenarioError(
             "formation.offsets is required (one [cx, cy] per follower), or formation.repeat"
+        )
+    if r.initial is not None and len(r.initial) > MAX_ROBOTS:
+        raise ScenarioError(
+            f"robots.initial must have at most {MAX_ROBOTS} rows, got {len(r.initial)}"
+        )
+
+
+def _check_sizes(s: Scenario) -> None:
+    """Initial positions and the formation's extent within MAX_PATH_VALUE metres (beyond, a
+    float no longer resolves the errors; at 1e308 the law's products overflow)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        states = s.initial_states()
+        c = s.formation_offsets()
+        links = c if c.ndim == 2 else np.broadcast_to(c, (max(s.n_robots - 1, 0), 2))
+        extent = float(np.abs(np.cumsum(links[::-1], axis=0)).max()) if links.size else 0.0
+    if states.size:
+        pos = np.abs(states[:, :2])
+        worst = float(pos.max()) if np.isfinite(pos).all() else float("inf")
+        if worst > MAX_PATH_VALUE:
+            i = int(np.argmax(np.where(np.isfinite(pos), pos, np.inf).max(axis=1)))
+            where = f"robots.initial[{i}]"
+            if s.robots.initial is None:
+                where = f"robots.layout: R{i + 1}"
+            raise ScenarioError(
+                f"{where} must lie within {MAX_PATH_VALUE:g} m of the origin, got "
+                f"{_show(states[i, :2].tolist())}"
+            )
+    if links.size and not extent <= MAX_PATH_VALUE:
+        key = "formation.offsets" if s.formation.offsets is not None else "formation.repeat"
+        raise ScenarioError(
+            f"{key} must keep every robot within {MAX_PATH_VALUE:g} m of the leader (the "
+            f"sum of the offsets down the chain), got {extent:.3g} m"
         )
 
 
@@ -102,6 +135,7 @@ def _check(s: Scenario) -> None:
             f"formation.offsets has {_rows(len(offsets))} but {have}; "
             f"expected {n - 1} (one offset per follower)"
         )
+    _check_sizes(s)
     c = s.control
     if c.velocities == "approximate" and c.tau is None:
         raise ScenarioError("control.tau is required when control.velocities is 'approximate'")

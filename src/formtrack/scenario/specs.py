@@ -16,9 +16,10 @@ Row3 = Annotated[list[Num], Field(min_length=3, max_length=3)]
 
 #: Most output rows a run may ask for (t_final / output_dt + 1).
 MAX_OUTPUT_ROWS = 10_000_000
-#: Most robots a scenario may hold: the compiled engine keeps O(n) state (about 1 KB a robot
-#: with its buffers), and analyze a sparse error system of O(n) entries.
-MAX_ROBOTS = 10_000_000
+#: Most robots a scenario may hold: memory bounds it. ``formtrack analyze`` peaks at about
+#: 2.6 GB per 10^6 robots (docs/analysis.md), the compiled engine keeps O(n) state; twice the
+#: largest preset (``fleet-million-unicycles``).
+MAX_ROBOTS = 2_000_000
 #: Largest gain or filter rate (k, km, 1/tau), 1/s: a nanosecond time constant. Beyond it the
 #: products of gains and positions leave the precision (and at 1e308 the range) of a float.
 MAX_RATE = 1e9
