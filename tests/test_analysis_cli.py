@@ -169,7 +169,7 @@ def _short() -> dict:
 
 def test_sampled_section_and_model_notes() -> None:
     base = _short()
-    base["simulation"] = {"mode": "sampled", "t_final": 13.0, "dt": 1.3}
+    base["simulation"] = {"mode": "sampled", "t_final": 13.0, "dt": 1.3, "allow_unstable": True}
     base["sensing"] = {"noise_std": 0.01}
     out = analyze(load_scenario(base))
     assert out["sampled"]["dt"] == 1.3

@@ -198,7 +198,8 @@ def _scenario(name, vel, dt, t_final, path=None, k=K, km=KM, tau=TAU):
         "formation": {"offsets": _chain(n).offsets[:-1].tolist()},
         "path": path or {"type": "circle", "center": [2.1, -0.7], "radius": 1.3, "omega": 0.37, "phase": 0.4},
         "control": ctrl,
-        "simulation": {"mode": "sampled", "t_final": t_final, "dt": dt},
+        # beyond the limit only on request (issue 10): these tests watch the loop diverge
+        "simulation": {"mode": "sampled", "t_final": t_final, "dt": dt, "allow_unstable": True},
     })  # fmt: skip
 
 

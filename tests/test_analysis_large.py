@@ -37,6 +37,7 @@ from formtrack.analysis.links import input_column
 from formtrack.analysis.report import NUMERICAL_CHECK_MAX_STATES
 from formtrack.analysis.string_stability import gamma2_link_peak
 from formtrack.analysis.tree import ancestors, depths, level_order, top
+from formtrack.errors import ScenarioError
 from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.paths import Circle, Lemniscate, PolyHarmonic
@@ -431,16 +432,17 @@ def test_figures_of_a_large_chain_draw_a_handful_of_robots(tmp_path: Path) -> No
     ]  # fmt: skip
 
 
-def test_a_path_beyond_the_float_range_gives_nulls_not_a_traceback():
-    """m = (e^t, 0.2 t) over 800 s: sup ||dm/dt|| = e^800 is inf in floats. The scalars that
-    follow from it are null and named under overflow; the rest of the report stands."""
+def test_a_path_beyond_the_float_range_is_refused_before_the_analysis():
+    """m = (e^t, 0.2 t) over 800 s: sup ||dm/dt|| = e^800 is inf in floats. Since issue 10
+    every path is checked over [0, t_final] when the scenario is validated, so this is one
+    line naming the quantity, the time and the value (it used to give nulls under overflow)."""
     base = load_scenario("paper-fig5b").to_dict()
     base["path"] = {"type": "expression", "x": "exp(t)", "y": "0.2*t"}
     base["simulation"]["t_final"] = 800
+    with pytest.raises(ScenarioError, match=r"path \(expression\) over \[0, 800\] s: \|x\(t\)\|"):
+        load_scenario(base)
+    base["simulation"]["t_final"] = 20  # e^20 = 4.9e8 m: within the bound
     out = analyze(load_scenario(base))
     json.dumps(out, allow_nan=False)
-    assert out["path"]["speed_max"] is None and out["delta_bound"] is None
-    assert {"path.speed_max", "path.accel_max", "delta_bound", "ultimate_bound"} <= set(
-        out["overflow"]["keys"]
-    )
+    assert out["overflow"] is None and out["path"]["speed_max"] == pytest.approx(np.exp(20))
     assert out["hurwitz"] is True and out["max_stable_dt"] == pytest.approx(2.0)
