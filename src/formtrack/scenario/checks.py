@@ -5,14 +5,17 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from formtrack.errors import ScenarioError
+from formtrack.errors import ExpressionError, ScenarioError
 from formtrack.paths import Formula
-from formtrack.paths.expression import ExpressionError
+from formtrack.paths.check import MAX_PATH_VALUE, path_problem
 from formtrack.scenario.live import CalibrationSpec, LiveSpec
 from formtrack.scenario.messages import _rows, _show
 from formtrack.scenario.model import Scenario
 from formtrack.scenario.specs import (
     MAX_OUTPUT_ROWS,
+    MAX_RATE,
+    MAX_ROBOTS,
+    MAX_SAMPLES,
     CircleSpec,
     ExpressionSpec,
     LemniscateSpec,
@@ -50,6 +53,38 @@ def _check_fleet(s: Scenario) -> None:
     if f.offsets is None and f.repeat is None:
         raise ScenarioError(
             "formation.offsets is required (one [cx, cy] per follower), or formation.repeat"
+        )
+    if r.initial is not None and len(r.initial) > MAX_ROBOTS:
+        raise ScenarioError(
+            f"robots.initial must have at most {MAX_ROBOTS} rows, got {len(r.initial)}"
+        )
+
+
+def _check_sizes(s: Scenario) -> None:
+    """Initial positions and the formation's extent within MAX_PATH_VALUE metres (beyond, a
+    float no longer resolves the errors; at 1e308 the law's products overflow)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        states = s.initial_states()
+        c = s.formation_offsets()
+        links = c if c.ndim == 2 else np.broadcast_to(c, (max(s.n_robots - 1, 0), 2))
+        extent = float(np.abs(np.cumsum(links[::-1], axis=0)).max()) if links.size else 0.0
+    if states.size:
+        pos = np.abs(states[:, :2])
+        worst = float(pos.max()) if np.isfinite(pos).all() else float("inf")
+        if worst > MAX_PATH_VALUE:
+            i = int(np.argmax(np.where(np.isfinite(pos), pos, np.inf).max(axis=1)))
+            where = f"robots.initial[{i}]"
+            if s.robots.initial is None:
+                where = f"robots.layout: R{i + 1}"
+            raise ScenarioError(
+                f"{where} must lie within {MAX_PATH_VALUE:g} m of the origin, got "
+                f"{_show(states[i, :2].tolist())}"
+            )
+    if links.size and not extent <= MAX_PATH_VALUE:
+        key = "formation.offsets" if s.formation.offsets is not None else "formation.repeat"
+        raise ScenarioError(
+            f"{key} must keep every robot within {MAX_PATH_VALUE:g} m of the leader (the "
+            f"sum of the offsets down the chain), got {extent:.3g} m"
         )
 
 
@@ -101,9 +136,15 @@ def _check(s: Scenario) -> None:
             f"formation.offsets has {_rows(len(offsets))} but {have}; "
             f"expected {n - 1} (one offset per follower)"
         )
+    _check_sizes(s)
     c = s.control
     if c.velocities == "approximate" and c.tau is None:
         raise ScenarioError("control.tau is required when control.velocities is 'approximate'")
+    if c.tau is not None and c.tau < 1.0 / MAX_RATE:
+        raise ScenarioError(
+            f"control.tau must be >= {1.0 / MAX_RATE:g} s (a filter rate 1/tau of at most "
+            f"{MAX_RATE:g} 1/s, as for k and km), got {_show(c.tau)}"
+        )
     p = s.path
     if isinstance(p, WaypointsSpec):
         _check_waypoints(p)
@@ -115,6 +156,9 @@ def _check(s: Scenario) -> None:
                 raise ScenarioError(f"path.{axis}: {exc}") from None
     sim = s.simulation
     _check_mode(s)
+    problem = _path_problem(s)
+    if problem is not None:
+        raise ScenarioError(f"path ({p.type}) over [0, {sim.t_final:g}] s: {problem}")
     if s.live is not None:
         _check_live(s, s.live)
     output_dt = s.output_dt
@@ -138,6 +182,46 @@ def _check(s: Scenario) -> None:
         raise ScenarioError(
             "simulation.method 'exact' needs a circle, line or lemniscate path, "
             f"got path.type '{p.type}'"
+        )
+
+
+_PATH_PROBLEMS: dict[tuple[str, float], str | None] = {}
+_PATH_PROBLEMS_MAX = 256
+
+
+def _path_problem(s: Scenario) -> str | None:
+    """:func:`~formtrack.paths.check.path_problem` of ``s.path``, once per path and horizon
+    (a sweep validates many variants of one path)."""
+    key = (s.path.model_dump_json(), float(s.simulation.t_final))
+    if key not in _PATH_PROBLEMS:
+        if len(_PATH_PROBLEMS) >= _PATH_PROBLEMS_MAX:
+            _PATH_PROBLEMS.clear()
+        _PATH_PROBLEMS[key] = path_problem(s.build_path(), key[1])
+    return _PATH_PROBLEMS[key]
+
+
+def max_stable_dt(s: Scenario) -> float:
+    """Supremum of the stable sampling periods (s): ``2 / max(k, km)`` (``2 / km`` for n = 1).
+
+    The closed form of :func:`formtrack.analysis.max_stable_dt` (the sampled loop's
+    eigenvalues are ``1 - k dt``, ``1 - km dt`` and ``tau / (tau + dt)``); a test keeps the
+    two equal.
+    """
+    c = s.control
+    gains = [c.km] + ([c.k] if s.n_robots > 1 else [])
+    return 2.0 / max(gains)
+
+
+def _check_stability(s: Scenario) -> None:
+    """A sampled period at or beyond the stability limit, unless ``allow_unstable``."""
+    sim = s.simulation
+    limit = max_stable_dt(s)
+    if sim.dt >= limit and not sim.allow_unstable:
+        which = "max(control.k, control.km)" if s.n_robots > 1 else "control.km"
+        raise ScenarioError(
+            f"simulation.dt must be < 2 / {which} = {limit:.6g} s (the largest stable sampling "
+            f"period, as formtrack analyze predicts), got {sim.dt:g}; set "
+            "simulation.allow_unstable: true to run it anyway"
         )
 
 
@@ -168,6 +252,12 @@ def _check_mode(s: Scenario) -> None:
                 "simulation.method applies to mode 'continuous' (the sampled engine is exact "
                 f"between samples), got {sim.method!r}"
             )
+        if sim.t_final / sim.dt > MAX_SAMPLES:
+            raise ScenarioError(
+                f"simulation.dt gives {sim.t_final / sim.dt:.3g} samples over t_final "
+                f"{sim.t_final:g} s; at most {MAX_SAMPLES:.0e} (raise dt), got {sim.dt:g}"
+            )
+        _check_stability(s)
         return
     for section, spec in (("sensing", s.sensing), ("safety", s.safety)):
         default = type(spec)()

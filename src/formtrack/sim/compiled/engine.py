@@ -46,13 +46,12 @@ from formtrack.sim.compiled import lanes
 from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
+from formtrack.sim.finite import check_batch
 
 #: Up to this many robots the distance check at every sample goes pair by pair.
 PAIRS_MAX_N = 16
 #: Samples between distance checks for larger fleets.
 DEFAULT_DISTANCE_EVERY = 1000
-#: Per-robot metrics (amplitude and RMS of every robot) up to this many robots.
-PER_ROBOT_MAX_N = 100_000
 #: Robots per cache block of the general tile and of the fused point-robot tile, and samples
 #: per tile of the chain pipeline (at most).
 BLOCK = 512
@@ -137,7 +136,7 @@ def simulate_batch(
     quantization : the sensor's position grid (m, 0 = ideal), or one per member
     output_every : output grid in samples (records and the metrics taken on rows)
     record : keep states, commands, errors and deltas on the output grid
-    per_robot : keep per-robot amplitude and RMS (default: up to :data:`PER_ROBOT_MAX_N` robots)
+    per_robot : keep per-robot amplitude and RMS (default True: O(n) memory, for every n)
     distance_every : samples between distance checks (default: every sample up to
         :data:`BLOCK` robots, else :data:`DEFAULT_DISTANCE_EVERY`); 0 turns them off
     threads : numba threads (default: numba's, i.e. the cores)
@@ -169,7 +168,7 @@ def simulate_batch(
     oe = int(output_every)
     if oe < 1 or steps % oe:
         raise ValueError(f"output_every must divide the {steps} samples, got {output_every}")
-    per_robot = n <= PER_ROBOT_MAX_N if per_robot is None else per_robot
+    per_robot = True if per_robot is None else per_robot
     dist_every = distance_every
     if dist_every is None:
         dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
@@ -389,7 +388,7 @@ def simulate_scenarios(
     shared = offsets[0] if same else np.stack([np.broadcast_to(o, links) for o in offsets])
     initial = [s.initial_states() for s in scenarios]
     sim = first.simulation
-    return simulate_batch(
+    result = simulate_batch(
         shared,
         _shared_paths(scenarios),
         [s.build_law() for s in scenarios],
@@ -404,6 +403,8 @@ def simulate_scenarios(
         threads=threads,
         progress=progress,
     )
+    check_batch(result, scenarios)  # NaN or inf states: one line naming time, robot, cause
+    return result
 
 
 def _shared_paths(scenarios: Sequence[Scenario]) -> list[Path]:
