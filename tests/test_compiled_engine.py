@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,7 +23,7 @@ from formtrack.paths import Circle, Lemniscate
 from formtrack.scenario import parse_scenario
 from formtrack.sensing import Sensing
 from formtrack.sim import choose_engine, simulate
-from formtrack.sim.compiled.kernels import min_distance_member, sincos_array
+from formtrack.sim.compiled.cache import kernel_sources, prepare_cache
 from formtrack.sim.sampled import simulate_sampled
 
 RNG = np.random.default_rng(20240611)
@@ -278,6 +282,9 @@ def test_hashed_grid_minimum_distance_is_exact(layout: str) -> None:
         p = np.concatenate([RNG.normal(0, 1e-3, (n // 2, 2)), RNG.uniform(-50, 50, (n // 2, 2))])
     else:
         p = np.column_stack([np.arange(n) * 0.7, np.zeros(n)]) + RNG.normal(0, 0.05, (n, 2))
+    prepare_cache()  # before the kernels are imported, as the engine does
+    from formtrack.sim.compiled.kernels import min_distance_member
+
     d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
     np.fill_diagonal(d, np.inf)
     assert min_distance_member(p[:, 0].copy(), p[:, 1].copy()) == pytest.approx(d.min(), rel=1e-15)
@@ -286,6 +293,9 @@ def test_hashed_grid_minimum_distance_is_exact(layout: str) -> None:
 def test_the_vectorised_sincos_is_within_two_ulp() -> None:
     x = np.concatenate([RNG.uniform(-7, 7, 20000), RNG.uniform(-1e4, 1e4, 20000), [0.0, -0.0]])
     s, c = np.empty_like(x), np.empty_like(x)
+    prepare_cache()
+    from formtrack.sim.compiled.kernels import sincos_array
+
     sincos_array(x, s, c)
     assert np.all(
         np.abs(s - np.sin(x)) <= 2 * np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300)) + 1e-16
@@ -346,3 +356,40 @@ def test_batch_inputs_are_checked() -> None:
         )
     with pytest.raises(ValueError, match="output_every must divide the 100 samples, got 3"):
         C.simulate_batch(OFFSETS, PATH, law, Z0, 1.0, 0.01, output_every=3)
+
+
+def test_importing_the_kernels_touches_no_file_and_no_setting(tmp_path: Path) -> None:
+    # A fresh interpreter imports the kernels package: numba's cache folder setting, the cache
+    # files and the digest stamp beside them stay as they were; prepare_cache did not run.
+    folder = prepare_cache()
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in Path(folder).glob("*"))
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import numba\n"
+        "default = numba.config.CACHE_DIR\n"
+        "import formtrack.sim.compiled.kernels\n"
+        "from formtrack.sim.compiled import cache\n"
+        "print(numba.config.CACHE_DIR == default, cache._prepared == [])\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run(
+        [sys.executable, str(probe)], capture_output=True, text=True, env=env, check=True
+    )
+    assert out.stdout.split() == ["True", "True"]
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in Path(folder).glob("*")) == before
+
+
+def test_the_cache_digest_covers_the_inlined_numpy_formulas() -> None:
+    names = {p.name for p in kernel_sources()}
+    assert {"chain.py", "slots.py", "laws.py", "estimators.py", "models.py", "sensing.py"} <= names
+    assert all(p.is_file() for p in kernel_sources())
+
+
+def test_the_thread_count_is_restored_after_a_run() -> None:
+    import numba
+
+    before = numba.get_num_threads()
+    res = C.simulate_batch(OFFSETS, PATH, make_law("gamma1", "exact"), Z0, 0.1, 0.01, threads=1)
+    assert res.metadata["threads"] == 1
+    assert numba.get_num_threads() == before

@@ -139,10 +139,12 @@ def control(
     return u
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=4)
 def _negated_gains(law: Law, formation: Formation) -> FloatArray:
     """``(n, 1)`` read-only ``-law.gains(formation)``, worked out once per law and formation
-    (the live loop evaluates the law every few milliseconds)."""
+    (the live loop evaluates the law every few milliseconds). The cache holds the formations
+    it is keyed on (by identity), so it stays small: a sweep of large fleets keeps at most a
+    few alive."""
     g = -law.gains(formation)[:, None]
     g.setflags(write=False)
     return g

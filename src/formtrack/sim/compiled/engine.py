@@ -29,7 +29,8 @@ exact O(n) hashed-grid search); for larger fleets every ``distance_every`` sampl
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ from formtrack.sim.compiled import lanes
 from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
+from formtrack.sim.compiled.cache import prepare_cache
 
 #: Fraction of the horizon after which the steady-state amplitude is measured (the value of
 #: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
@@ -90,11 +92,26 @@ def available() -> bool:
 
 
 def _kernels() -> Any:
+    """The kernels package, imported on first use, after numba's cache is made ready."""
     try:
+        prepare_cache()
         from formtrack.sim.compiled import kernels
     except ImportError as exc:
         raise FormtrackError(NUMBA_HINT) from exc
     return kernels
+
+
+@contextmanager
+def _numba_threads(count: int) -> Iterator[None]:
+    """numba's thread count set to ``count`` for one run, and restored after it."""
+    import numba
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(count)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 def late_row_index(steps: int, output_every: int, dt: float) -> int:
@@ -177,9 +194,8 @@ def simulate_batch(
         dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
     approx = law.approximate
 
-    previous_threads = numba.get_num_threads()
     most = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 (untyped config)
-    nthreads = previous_threads if threads is None else max(1, min(int(threads), most))
+    nthreads = numba.get_num_threads() if threads is None else max(1, min(int(threads), most))
     P = 1
     if nthreads > B and n >= PIPELINE_MIN_N:
         P = nthreads
@@ -238,14 +254,11 @@ def simulate_batch(
         window_bytes=WINDOW_BYTES,
     )
 
-    numba.set_num_threads(nthreads)
-    try:
+    with _numba_threads(nthreads):
         if members:
             out = lanes.run_member_lanes(kern, pk, per_robot, progress)
         else:
             out = lanes.run_robot_lanes(kern, pk, P, record, per_robot, progress)
-    finally:
-        numba.set_num_threads(previous_threads)
 
     t_rows = np.arange(0, steps + 1, oe).astype(np.float64) * dt
     t_f = float(t_rows[-1] - t_rows[0])

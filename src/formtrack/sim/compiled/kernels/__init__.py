@@ -26,66 +26,19 @@ Helpers: :mod:`.scalar` (sin/cos, quantisers, actuators, the arc step, sums), :m
 (the path filter and the folding of per-sample sums into metrics), :mod:`.distance` (the
 smallest inter-robot distance). The slots of the packed arguments are in
 :mod:`formtrack.sim.compiled.slots`.
+
+Importing this package compiles nothing and touches no file; call
+:func:`formtrack.sim.compiled.cache.prepare_cache` first (the engine does), so that numba's cache
+is in a writable folder and free of stale kernels.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
-from pathlib import Path
-
-import numba
-
-_HERE = Path(__file__).resolve().parent
-
-
-def _cache_is_writable() -> bool:
-    here = _HERE / "__pycache__"
-    target = here if here.exists() else here.parent
-    return os.access(target, os.W_OK)
-
-
-def _drop_stale_caches() -> None:
-    # numba revalidates a cached kernel against its own source file only, and a kernel carries
-    # its callees (and the slot constants) compiled in: after an edit of another module of the
-    # package it would load stale code. So a digest of all the sources sits beside numba's
-    # cache files, and the files go when it changes. (Installed copies get new files, and new
-    # timestamps, on every install.)
-    cache = _HERE / "__pycache__"
-    sources = [*sorted(_HERE.glob("*.py")), _HERE.parent / "slots.py"]
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()
-    stamp = cache / "formtrack-kernels.sha256"
-    try:
-        if stamp.read_text() == digest:
-            return
-    except OSError:
-        pass
-    try:
-        cache.mkdir(exist_ok=True)
-        for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
-            f.unlink(missing_ok=True)
-        stamp.write_text(digest)
-    except OSError:
-        pass
-
-
-# A read-only install (site-packages owned by another user, a container layer) cannot hold
-# numba's cache beside the module; numba would then try the user-wide cache. Point it at a
-# temporary folder when neither is writable, so `cache=True` never turns into an import error.
-# This runs before the submodules below define (and locate the caches of) their kernels.
-if not os.environ.get("NUMBA_CACHE_DIR") and not _cache_is_writable():
-    _fallback = Path(tempfile.gettempdir()) / "formtrack-numba-cache"
-    _fallback.mkdir(parents=True, exist_ok=True)
-    setattr(numba.config, "CACHE_DIR", str(_fallback))  # noqa: B010 (numba.config is untyped)
-elif not os.environ.get("NUMBA_CACHE_DIR"):
-    _drop_stale_caches()
-
-from formtrack.sim.compiled.kernels.distance import min_distance_batch, min_distance_member  # noqa: E402
-from formtrack.sim.compiled.kernels.members import advance_members  # noqa: E402
-from formtrack.sim.compiled.kernels.pipeline import advance  # noqa: E402
-from formtrack.sim.compiled.kernels.scalar import sincos, sincos_array  # noqa: E402
-from formtrack.sim.compiled.kernels.window import combine  # noqa: E402
+from formtrack.sim.compiled.kernels.distance import min_distance_batch, min_distance_member
+from formtrack.sim.compiled.kernels.members import advance_members
+from formtrack.sim.compiled.kernels.pipeline import advance
+from formtrack.sim.compiled.kernels.scalar import sincos, sincos_array
+from formtrack.sim.compiled.kernels.window import combine
 
 __all__ = [
     "advance",
