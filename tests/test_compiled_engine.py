@@ -23,6 +23,7 @@ from formtrack.paths import Circle, Lemniscate
 from formtrack.scenario import parse_scenario
 from formtrack.sensing import Sensing
 from formtrack.sim import choose_engine, simulate
+from formtrack.sim.compiled import Tuning
 from formtrack.sim.compiled.cache import kernel_sources, prepare_cache
 from formtrack.sim.sampled import simulate_sampled
 
@@ -98,18 +99,16 @@ def test_every_law_matches_the_reference_engine(
 
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize(("name", "vel"), LAWS)
-def test_cache_blocks_tiles_and_the_chain_pipeline_match(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, threads: int
-) -> None:
+def test_cache_blocks_tiles_and_the_chain_pipeline_match(name: str, vel: str, threads: int) -> None:
     # Tiny blocks and tiles so 5 robots span several blocks, 2 chunks and a pipeline.
-    monkeypatch.setattr(C, "BLOCK", 2)
-    monkeypatch.setattr(C, "TILE", 3)
-    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    tuning = Tuning(block=2, tile=3, pipeline_min_n=4)
     law = make_law(name, vel, "measured")
     # 0.6 s is 20 tiles of 3 samples: every stage of the pipeline many times over (2 threads
     # hand over at every stage, which is slow when another job holds the second core)
     for model in (PointModel(), CREATE):
-        ref, got, res = run_both(law, model, 0.003, 0.6, distance_every=1, threads=threads)
+        ref, got, res = run_both(
+            law, model, 0.003, 0.6, distance_every=1, threads=threads, tuning=tuning
+        )
         assert res.metadata["chunks_per_member"] == threads
         assert_same(ref, got, 1e-11)
 
@@ -121,15 +120,13 @@ POINT_LAWS = [(name, vel) for name in ("gamma1", "none") for vel in ("exact", "a
 @pytest.mark.parametrize("offsets", ["per link", "repeated"])
 @pytest.mark.parametrize(("name", "vel"), POINT_LAWS)
 def test_the_fused_point_tile_matches_the_reference(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, offsets: str, threads: int, ghost: int
+    name: str, vel: str, offsets: str, threads: int, ghost: int
 ) -> None:
     # Ideal point robots without gamma2 take one fused pass per sample (kernels.point); tiny
     # blocks so 5 robots span several blocks; on 2 threads 2 chunks side by side, the lower
     # one recomputing the robots above it over tiles of 2 samples (an unknown parent above
     # its ghost rows) or 4 (ghost rows up to the leader).
-    monkeypatch.setattr(C, "POINT_BLOCK", 2)
-    monkeypatch.setattr(C, "GHOST_TILE", ghost)
-    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    tuning = Tuning(point_block=2, ghost_tile=ghost, pipeline_min_n=4)
     law = make_law(name, vel, "measured")
     c = OFFSETS if offsets == "per link" else np.array([0.45, -0.35])
     ref = simulate_sampled(
@@ -138,7 +135,7 @@ def test_the_fused_point_tile_matches_the_reference(
     for rows in (1, 4):  # every sample an output row (records, amplitude), or one in four
         res = C.simulate_batch(
             c, PATH, law, Z0, 2.0, 0.01, output_every=rows, record=rows == 1,
-            distance_every=7, threads=threads,
+            distance_every=7, threads=threads, tuning=tuning,
         )  # fmt: skip
         assert res.metadata["fused_point_tile"] and res.metadata["chunks_per_member"] == threads
         assert threads == 1 or res.metadata["tile"] == min(ghost, 4)
@@ -170,12 +167,10 @@ def member_batch(unicycle: bool, B: int) -> tuple[list[Any], list[Any], Any, Any
 @pytest.mark.parametrize("unicycle", [False, True], ids=["point", "unicycle"])
 @pytest.mark.parametrize(("name", "vel"), LAWS)
 def test_member_lanes_match_the_reference_engine(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, unicycle: bool, quant: float
+    name: str, vel: str, unicycle: bool, quant: float
 ) -> None:
     # Many short chains put the members in the vector lanes (kernels.members); 11 members in
     # units of 8 (a full unit and a partial one) on 2 threads.
-    monkeypatch.setattr(C, "MEMBERS_MIN_B", 2)
-    monkeypatch.setattr(C, "MEMBERS_UNIT_ROBOTS", 40)
     B = 11
     models, paths, offsets, initial = member_batch(unicycle, B)
     laws = [
@@ -185,7 +180,7 @@ def test_member_lanes_match_the_reference_engine(
     ]  # fmt: skip
     res = C.simulate_batch(
         offsets, paths, laws, initial, 2.0, 0.01, models=models, quantization=quant,
-        output_every=2, threads=2,
+        output_every=2, threads=2, tuning=Tuning(members_min_b=2, members_unit_robots=40),
     )  # fmt: skip
     assert res.metadata["lanes"] == "members" and res.metadata["block"] == 8
     for b in (0, 7, 8, 10):
@@ -217,14 +212,15 @@ def test_member_lanes_match_the_reference_engine(
         assert res.saturated_steps.sum() > 0  # the wheel limit was exercised
 
 
-def test_member_lanes_equal_robot_lanes_on_a_large_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_member_lanes_equal_robot_lanes_on_a_large_batch() -> None:
     B = 300
     models, paths, offsets, initial = member_batch(True, B)
     laws = [Law("gamma2", "approximate", 1.7, 0.6, 0.1 + 0.001 * b) for b in range(B)]
     args = (offsets, paths, laws, initial, 1.0, 0.01)
     lanes = C.simulate_batch(*args, models=models, distance_every=5)
-    monkeypatch.setattr(C, "MEMBERS_MIN_B", B + 1)
-    robots = C.simulate_batch(*args, models=models, distance_every=5)
+    robots = C.simulate_batch(
+        *args, models=models, distance_every=5, tuning=Tuning(members_min_b=B + 1)
+    )
     assert (lanes.metadata["lanes"], robots.metadata["lanes"]) == ("members", "robots")
     for key in ("e_tilde", "delta_tilde", "final_error_norm", "max_error_norm",
                 "steady_state_amplitude_max", "min_inter_robot_distance", "final_states"):  # fmt: skip
@@ -264,7 +260,7 @@ def test_the_distance_check_at_every_sample_matches_the_reference() -> None:
     z0 = RNG.normal(0.0, 1.5, (n, 2))
     law = make_law("gamma1", "exact")
     ref = simulate_sampled(Formation.chain(offsets), PATH, law, z0, 2.0, 0.01)
-    res = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01)  # n > PAIRS_MAX_N: hashed grid
+    res = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01)  # n > Tuning.pairs_max_n: hashed grid
     assert res.metadata["min_distance_every"] == 1
     assert res.min_inter_robot_distance[0] == pytest.approx(
         ref.metadata["min_inter_robot_distance"], abs=1e-12
@@ -393,3 +389,12 @@ def test_the_thread_count_is_restored_after_a_run() -> None:
     res = C.simulate_batch(OFFSETS, PATH, make_law("gamma1", "exact"), Z0, 0.1, 0.01, threads=1)
     assert res.metadata["threads"] == 1
     assert numba.get_num_threads() == before
+
+
+def test_tuning_is_checked_and_its_defaults_are_documented() -> None:
+    with pytest.raises(ValueError, match=r"Tuning.block must be an integer >= 1, got 0"):
+        Tuning(block=0)
+    with pytest.raises(ValueError, match=r"Tuning.tile must be an integer >= 1, got 2.5"):
+        Tuning(tile=2.5)  # type: ignore[arg-type]
+    doc = Tuning.__doc__ or ""
+    assert all(f"{name} :" in doc or f"{name}," in doc for name in Tuning.__dataclass_fields__)

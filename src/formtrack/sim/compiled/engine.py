@@ -10,9 +10,10 @@ laid out:
 * states live in ``(B, n)`` arrays per coordinate, updated in place, cache block by cache block
   over tiles of samples (temporal blocking), in parallel over members or over chunks of one
   long chain (a pipeline, or side by side; see :mod:`formtrack.sim.compiled.kernels`); many short
-  chains (up to :data:`MEMBERS_MAX_N` robots, at least :data:`MEMBERS_MIN_B` members, no
-  records) instead put the members in the vector lanes, states ``(n, B)``
-  (:mod:`formtrack.sim.compiled.lanes`);
+  chains (up to ``members_max_n`` robots, at least ``members_min_b`` members, no records)
+  instead put the members in the vector lanes, states ``(n, B)``
+  (:mod:`formtrack.sim.compiled.lanes`); the sizes of all of these are one :class:`Tuning`
+  value;
 * the metrics (e_tilde, delta_tilde, the steady-state amplitude, ...) are accumulated on the
   fly, so a run needs no stored trajectory; records are kept only when asked for, on the
   output grid (``output_every``).
@@ -21,9 +22,9 @@ Scope: ideal sensing or a quantising sensor, no noise, latency, dropped frames, 
 delay or avoidance (those stay with the reference engine), and the paper's open chain.
 
 The smallest inter-robot distance is checked at every sample, as the reference engine does,
-for fleets of up to :data:`BLOCK` robots (pair by pair up to :data:`PAIRS_MAX_N`, else with an
-exact O(n) hashed-grid search); for larger fleets every ``distance_every`` samples (default
-:data:`DEFAULT_DISTANCE_EVERY`) and at the last sample.
+for fleets of up to ``Tuning.block`` robots (pair by pair up to ``Tuning.pairs_max_n``, else
+with an exact O(n) hashed-grid search); for larger fleets every ``distance_every`` samples
+(default ``Tuning.sparse_distance_every``) and at the last sample.
 """
 
 from __future__ import annotations
@@ -47,36 +48,13 @@ from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
 from formtrack.sim.compiled.cache import prepare_cache
+from formtrack.sim.compiled.tuning import DEFAULT_TUNING, Tuning
 
 #: Fraction of the horizon after which the steady-state amplitude is measured (the value of
 #: ``formtrack.metrics.STEADY_STATE_FROM``; a test keeps the two equal).
 STEADY_STATE_FROM = 0.75
-#: Up to this many robots the distance check at every sample goes pair by pair.
-PAIRS_MAX_N = 16
-#: Samples between distance checks for larger fleets.
-DEFAULT_DISTANCE_EVERY = 1000
 #: Per-robot metrics (amplitude and RMS of every robot) up to this many robots.
 PER_ROBOT_MAX_N = 100_000
-#: Robots per cache block of the general tile and of the fused point-robot tile, and samples
-#: per tile of the chain pipeline (at most).
-BLOCK = 512
-POINT_BLOCK = 2048
-TILE = 32
-#: A chain this long or longer is split into chunks when the batch alone cannot use the threads.
-PIPELINE_MIN_N = 8 * BLOCK
-#: Pipeline tiles are short enough that a window holds PIPELINE_FILL x P of them (filling
-#: and draining the pipeline idles threads for P - 1 tiles), and at most TILE samples long.
-PIPELINE_FILL = 8
-#: Samples per tile, at most, when the chunks of a chain of ideal point robots run side by
-#: side (each recomputing the robots above it; see formtrack.sim.compiled.kernels.pipeline).
-GHOST_TILE = 256
-#: Upper bound of the per-window work buffers (bytes).
-WINDOW_BYTES = 48 * 2**20
-#: Chains of up to this many robots, in batches of at least MEMBERS_MIN_B members, run with
-#: the members in the vector lanes (about MEMBERS_UNIT_ROBOTS robots per work unit).
-MEMBERS_MAX_N = PAIRS_MAX_N
-MEMBERS_MIN_B = 8
-MEMBERS_UNIT_ROBOTS = 1024
 
 _LAW_CODES = {"gamma1": 0, "gamma2": 1, "none": 2}
 
@@ -138,6 +116,8 @@ def simulate_batch(
     distance_every: int | None = None,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    *,
+    tuning: Tuning = DEFAULT_TUNING,
 ) -> BatchResult:
     """Run B variants of one chain with the compiled sampled-data engine.
 
@@ -158,9 +138,11 @@ def simulate_batch(
     record : keep states, commands, errors and deltas on the output grid
     per_robot : keep per-robot amplitude and RMS (default: up to :data:`PER_ROBOT_MAX_N` robots)
     distance_every : samples between distance checks (default: every sample up to
-        :data:`BLOCK` robots, else :data:`DEFAULT_DISTANCE_EVERY`); 0 turns them off
-    threads : numba threads (default: numba's, i.e. the cores)
+        ``tuning.block`` robots, else ``tuning.sparse_distance_every``); 0 turns them off
+    threads : numba threads for this run (default: numba's, i.e. the cores); numba's setting
+        is restored afterwards
     progress : called with the simulated time after each window
+    tuning : the work layout (cache blocks, tiles, pipeline, lanes; see :class:`Tuning`)
 
     Returns
     -------
@@ -191,20 +173,20 @@ def simulate_batch(
     per_robot = n <= PER_ROBOT_MAX_N if per_robot is None else per_robot
     dist_every = distance_every
     if dist_every is None:
-        dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
+        dist_every = 1 if n <= tuning.block else tuning.sparse_distance_every
     approx = law.approximate
 
     most = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 (untyped config)
     nthreads = numba.get_num_threads() if threads is None else max(1, min(int(threads), most))
     P = 1
-    if nthreads > B and n >= PIPELINE_MIN_N:
+    if nthreads > B and n >= tuning.pipeline_min_n:
         P = nthreads
     # Members in the vector lanes for many short chains; else robots.
-    members = P == 1 and not record and n <= MEMBERS_MAX_N and B >= MEMBERS_MIN_B
+    members = P == 1 and not record and n <= tuning.members_max_n and tuning.members_min_b <= B
     # Distances inside the kernel at every sample when a member is one cache block.
     pairs = 0
-    if P == 1 and n <= BLOCK and dist_every == 1:
-        pairs = 1 if n <= PAIRS_MAX_N else 2
+    if P == 1 and n <= tuning.block and dist_every == 1:
+        pairs = 1 if n <= tuning.pairs_max_n else 2
     sensor = bool(np.any(quant > 0))
     if sensor and not np.all(quant > 0):
         raise ValueError("quantization must be > 0 for every member or for none")
@@ -232,9 +214,9 @@ def simulate_batch(
     FL[ks.F_REC], FL[ks.F_PAIRS], FL[ks.F_PER_ROBOT] = record, pairs, per_robot
     FL[ks.F_FUSED] = fused
     if members:
-        block = max(8, MEMBERS_UNIT_ROBOTS // n // 8 * 8)
+        block = max(8, tuning.members_unit_robots // n // 8 * 8)
     else:
-        block = POINT_BLOCK if fused else BLOCK
+        block = tuning.point_block if fused else tuning.block
     pk = lanes.Packed(
         x0=x0,
         OFF=offsets_array(offsets, B, n),
@@ -248,10 +230,7 @@ def simulate_batch(
         dist_every=dist_every,
         pairs=pairs,
         block=block,
-        tile=TILE,
-        fill=PIPELINE_FILL,
-        ghost_tile=GHOST_TILE,
-        window_bytes=WINDOW_BYTES,
+        tuning=tuning,
     )
 
     with _numba_threads(nthreads):
@@ -381,8 +360,10 @@ def simulate_scenarios(
     per_robot: bool | None = None,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    tuning: Tuning = DEFAULT_TUNING,
 ) -> BatchResult:
-    """Run scenarios that share a :func:`batch_key` as one batch.
+    """Run scenarios that share a :func:`batch_key` as one batch (``tuning``: the work layout,
+    as :func:`simulate_batch`).
 
     Raises
     ------
@@ -418,6 +399,7 @@ def simulate_scenarios(
         per_robot=per_robot,
         threads=threads,
         progress=progress,
+        tuning=tuning,
     )
 
 

@@ -42,6 +42,7 @@ from formtrack.sim.compiled.slots import (
     S_T,
     S_W,
 )
+from formtrack.sim.compiled.tuning import Tuning
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,10 +61,7 @@ class Packed:
     dist_every: int
     pairs: int
     block: int  # robots per cache block (robot lanes), or members per unit (member lanes)
-    tile: int  # samples per pipeline tile, at most
-    fill: int  # a pipeline window has at least this many tiles per chunk
-    ghost_tile: int  # samples per tile, at most, of chunks side by side (fused point tile)
-    window_bytes: int  # bound of the per-window work buffers
+    tuning: Tuning  # tiles, pipeline fill, ghost tiles, the bound of the work buffers
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,7 +151,7 @@ def run_robot_lanes(
 
     windows = _PathWindows(pk.paths)
     per_sample = 4 * windows.rows + (3 * U if P > 1 else 0)  # path rows, chunk sums
-    W = max(1, min(pk.steps + 1, pk.window_bytes // (8 * per_sample)))
+    W = max(1, min(pk.steps + 1, pk.tuning.window_bytes // (8 * per_sample)))
     de = pk.dist_every
     if de > 0 and not pk.pairs:
         W = min(W, de)
@@ -163,10 +161,10 @@ def run_robot_lanes(
     elif pk.FL[F_FUSED]:
         # Chunks side by side, each recomputing up to T robots above it for T samples: long
         # tiles (little memory traffic), short next to a chunk (little extra work).
-        T = max(1, min(W, pk.ghost_tile, max(4, csize // 32)))
+        T = max(1, min(W, pk.tuning.ghost_tile, max(4, csize // 32)))
     else:
         # Pipeline tiles: short enough that filling and draining the pipeline costs little.
-        T = max(4, min(pk.tile, -(-W // (pk.fill * P))))
+        T = max(4, min(pk.tuning.tile, -(-W // (pk.tuning.pipeline_fill * P))))
     HIST = np.zeros((U, 2, T, N_HISTORY))
     GH = np.zeros((U, 2, T) if P > 1 and pk.FL[F_FUSED] else (1, 2, 1))
     SZ = _sizes(n, pk.steps, pk.oe, pk.late, de)
@@ -243,7 +241,7 @@ def run_member_lanes(
     ACC = np.zeros((N_ACC, B))
     PAR = np.ascontiguousarray(pk.PAR.T)
     windows = _PathWindows(pk.paths)
-    W = max(1, min(pk.steps + 1, pk.window_bytes // (8 * 4 * windows.rows)))
+    W = max(1, min(pk.steps + 1, pk.tuning.window_bytes // (8 * 4 * windows.rows)))
     SZ = _sizes(n, pk.steps, pk.oe, pk.late, pk.dist_every)
     L = pk.block
     SZ[S_BS] = L
