@@ -290,7 +290,14 @@ def test_the_vectorised_sincos_is_within_two_ulp() -> None:
     x = np.concatenate([RNG.uniform(-7, 7, 20000), RNG.uniform(-1e4, 1e4, 20000), [0.0, -0.0]])
     s, c = np.empty_like(x), np.empty_like(x)
     prepare_cache()
-    from formtrack.sim.compiled.kernels import sincos_array
+    from numba import njit
+
+    from formtrack.sim.compiled.kernels import sincos
+
+    @njit
+    def sincos_array(x: Any, s: Any, c: Any) -> None:
+        for i in range(x.shape[0]):
+            s[i], c[i] = sincos(x[i])
 
     sincos_array(x, s, c)
     assert np.all(

@@ -32,13 +32,6 @@ def controlled_point(poses: npt.ArrayLike, l: float) -> FloatArray:
     return out
 
 
-def decoupling_inverse(theta: npt.ArrayLike, l: float) -> FloatArray:
-    """A_i(theta)^-1 of eq. (30), shape ``(..., n, 2, 2)``; det A = l, so l != 0."""
-    th = np.asarray(theta, dtype=np.float64)
-    c, s = np.cos(th), np.sin(th)
-    return np.stack([np.stack([c, s], -1), np.stack([-s / l, c / l], -1)], -2)
-
-
 def linearizing_command(poses: npt.ArrayLike, u_bar: npt.ArrayLike, l: float) -> FloatArray:
     """[v, w] = A^-1(theta) u_bar, so that d alpha/dt = u_bar (eq. (31) without its 1/2).
 

@@ -67,7 +67,7 @@ class Packed:
 @dataclass(frozen=True, eq=False)
 class Outcome:
     """What a driver leaves: final states ``X, Y, TH (B, n)`` (TH None for points), the
-    accumulators ``ACC (B, 9)``, ``AMP, RMS (B, n)`` or None, the steady-state amplitude and
+    accumulators ``ACC (B, 8)``, ``AMP, RMS (B, n)`` or None, the steady-state amplitude and
     the smallest distance per member, records (or None), and engine facts."""
 
     X: FloatArray

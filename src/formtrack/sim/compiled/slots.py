@@ -31,8 +31,8 @@ N_PARAMS = 9
 # History fields (per sample of a block's bottom robot, for the block below).
 H_ZMX, H_ZMY, H_ZTX, H_ZTY, H_PHX, H_PHY, H_UX, H_UY = range(8)
 N_HISTORY = 8
-# Columns of the metric accumulators ACC (B, 9): integral of ||e|| (trapezoid over every
+# Columns of the metric accumulators ACC (B, 8): integral of ||e|| (trapezoid over every
 # sample), last ||e||, integral of ||delta||, last ||delta||, max ||e|| over output rows, ||e||
-# at the last sample, saturated samples, ||delta|| at the last sample, unused.
+# at the last sample, saturated samples, ||delta|| at the last sample.
 A_EINT, A_ELAST, A_DINT, A_DLAST, A_EMAX, A_EFINAL, A_SAT, A_DFINAL = range(8)
-N_ACC = 9
+N_ACC = 8

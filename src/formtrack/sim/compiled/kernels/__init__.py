@@ -37,7 +37,7 @@ from __future__ import annotations
 from formtrack.sim.compiled.kernels.distance import min_distance_batch, min_distance_member
 from formtrack.sim.compiled.kernels.members import advance_members
 from formtrack.sim.compiled.kernels.pipeline import advance
-from formtrack.sim.compiled.kernels.scalar import sincos, sincos_array
+from formtrack.sim.compiled.kernels.scalar import sincos
 from formtrack.sim.compiled.kernels.window import combine
 
 __all__ = [
@@ -47,5 +47,4 @@ __all__ = [
     "min_distance_batch",
     "min_distance_member",
     "sincos",
-    "sincos_array",
 ]

@@ -33,7 +33,7 @@ def advance(
     (B P, W)`` per-unit sums of ||e_i||^2, ||delta_i||^2 and the saturation flag per sample,
     ``AMP, RMS (B, n)`` per-robot accumulators, ``AMAX (B P,)``, ``MIND (B,)``, records
     ``RS (R, B, n, d)``, ``RC, RE (R, B, n, 2)``, ``RD (R, B, n + 1, 2)``, ``HIST (B P, 2, T, 8)``,
-    ``GH (B P, 2, T)`` the ghost rows of the fused tile, ``ACC (B, 9)`` the metric
+    ``GH (B P, 2, T)`` the ghost rows of the fused tile, ``ACC (B, 8)`` the metric
     accumulators. Slots of ``FL``, ``SZ`` and ``PAR``: :mod:`formtrack.sim.compiled.slots`.
 
     The fused point-robot tile needs no pipeline: its chunks run side by side, each first

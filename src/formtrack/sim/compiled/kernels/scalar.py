@@ -205,10 +205,3 @@ def _wide_vectors(typingctx: Any) -> Any:
 
 #: The intrinsic as its callers see it (numba's typing context is supplied by numba).
 wide_vectors = cast(Callable[[], None], _wide_vectors)
-
-
-@njit(cache=True)
-def sincos_array(x: Any, s: Any, c: Any) -> None:
-    """``s, c = sin(x), cos(x)`` element-wise with :func:`sincos` (for tests)."""
-    for i in range(x.shape[0]):
-        s[i], c[i] = sincos(x[i])

@@ -131,7 +131,7 @@ def finish_unit(
 def combine(
     E2P: Any, D2P: Any, SATP: Any, P: int, k0: int, steps: int, oe: int, dt: float, ACC: Any
 ) -> None:
-    """Fold a window's per-unit sums (chains split into ``P > 1`` chunks) into ``ACC (B, 9)``."""
+    """Fold a window's per-unit sums (chains split into ``P > 1`` chunks) into ``ACC (B, 8)``."""
     B = ACC.shape[0]
     W = E2P.shape[1]
     for b in prange(B):
