@@ -320,8 +320,15 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="also dump the raw numbers here")
     args = ap.parse_args()
     # Warm the kernels (load them from numba's cache, or compile once).
+    print("loading the compiled kernels (1-2 minutes when numba compiles them) ...", flush=True)
     compiled.simulate_batch(C, PATH, G1, chain(3, False), 10 * DT, DT)
     compiled.simulate_batch(C, PATH, G1, chain(3, True), 10 * DT, DT, models=UnicycleModel(0.15))
+    # The numpy loops must compute the engine's numbers, or comparing their speed means nothing.
+    problems = ref.verify(PATH, C, dt=DT)
+    if problems:
+        print("benchmark aborted: " + "; ".join(problems), file=sys.stderr)
+        return 2
+    print("numpy reference loops agree with the engine", flush=True)
     results = {
         "machine": machine(),
         "bandwidth": bandwidth(),

@@ -405,3 +405,14 @@ def test_tuning_is_checked_and_its_defaults_are_documented() -> None:
         Tuning(tile=2.5)  # type: ignore[arg-type]
     doc = Tuning.__doc__ or ""
     assert all(f"{name} :" in doc or f"{name}," in doc for name in Tuning.__dataclass_fields__)
+
+
+def test_the_benchmarks_numpy_loops_compute_the_engines_numbers() -> None:
+    import importlib.util
+
+    where = Path(__file__).resolve().parent.parent / "benchmarks" / "numpy_reference.py"
+    spec = importlib.util.spec_from_file_location("numpy_reference", where)
+    assert spec is not None and spec.loader is not None
+    numpy_reference = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(numpy_reference)
+    assert numpy_reference.verify(PATH, np.array([-0.45, 0.15]), steps=60, dt=0.01) == []
