@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("numba")
 
@@ -416,3 +418,71 @@ def test_the_benchmarks_numpy_loops_compute_the_engines_numbers() -> None:
     numpy_reference = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(numpy_reference)
     assert numpy_reference.verify(PATH, np.array([-0.45, 0.15]), steps=60, dt=0.01) == []
+
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+positive = st.floats(1e-3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+def _kernel_rules() -> Any:
+    prepare_cache()
+    from numba import njit
+
+    from formtrack.sim.compiled.kernels import formulas as f
+
+    @njit
+    def per_element(a: Any, b: Any, c: Any, d: Any, p: float, q: float) -> Any:
+        out = np.empty((9, a.shape[0]))
+        for i in range(a.shape[0]):
+            out[0, i], out[1, i] = f.filter_update(a[i], b[i], p, q)
+            out[2, i] = f.round_to_grid(a[i], q)
+            out[3, i] = f.tracking_command(p, a[i] - b[i], c[i])
+            out[4, i], out[5, i] = f.linearizing_pair(c[i], d[i], a[i], b[i], q)
+            scale, over = f.wheel_limit_scale(a[i], b[i], q)
+            out[6, i], out[7, i] = scale, 1.0 if over else 0.0
+            out[8, i] = f.round_rim_speed(a[i], p, q)
+        return out
+
+    return per_element
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(finite, finite, finite, finite), min_size=1, max_size=20),
+    positive,
+    positive,
+)
+def test_the_kernels_run_the_numpy_modules_own_rules_bit_for_bit(
+    rows: list[tuple[float, float, float, float]], p: float, q: float
+) -> None:
+    from formtrack.estimators import filter_update
+    from formtrack.laws import tracking_command
+    from formtrack.models import linearizing_pair, round_rim_speed, wheel_limit_scale
+    from formtrack.sensing import round_to_grid
+
+    a, b, c, d = (np.array(col) for col in zip(*rows, strict=True))
+    got = _kernel_rules()(a, b, c, d, p, q)
+    scale, over = wheel_limit_scale(a, b, q)
+    want = np.stack([
+        *filter_update(a, b, p, q), round_to_grid(a, q), tracking_command(p, a - b, c),
+        *linearizing_pair(c, d, a, b, q), scale, over.astype(float), round_rim_speed(a, p, q),
+    ])  # fmt: skip
+    np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(finite, finite, positive)
+def test_the_wheel_limit_binds_exactly_above_the_limit(wr: float, wl: float, limit: float) -> None:
+    from formtrack.models import wheel_limit_scale
+
+    scale, over = wheel_limit_scale(np.array(wr), np.array(wl), limit)
+    peak = max(abs(wr), abs(wl))
+    assert bool(over) == (peak > limit)
+    if peak <= limit:
+        assert scale == 1.0  # exactly: the command is untouched
+    else:
+        assert scale == limit / peak and max(abs(wr * scale), abs(wl * scale)) <= limit * (
+            1 + 1e-15
+        )
+    infinite, _ = wheel_limit_scale(np.array(wr), np.array(wl), np.inf)
+    assert infinite == 1.0

@@ -8,7 +8,7 @@ gives ``phi = (z - eta) / tau`` as an output, not a state; see ``docs/paper-devi
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -17,6 +17,19 @@ from formtrack._types import BoolArray, FloatArray
 from formtrack.formation import Formation
 
 FilterInit = Literal["zero", "measured"]
+#: A float or an array of them: the element-wise rules below take either.
+Value = TypeVar("Value", float, FloatArray)
+
+
+def filter_update(eta: Value, signal: Value, dt: float, tau: float) -> tuple[Value, Value]:
+    """The rule of :func:`filter_step`, element by element: ``(eta_next, phi)``.
+
+    ``phi = (x - eta) / (tau + dt)`` and ``eta_next = eta + dt phi``. Branch-free, on floats or
+    arrays: :func:`filter_step` calls it on arrays, and the compiled kernels inline it per robot
+    (``numba.njit(inline="always")``), so both run this one definition.
+    """
+    phi = (signal - eta) / (tau + dt)
+    return eta + dt * phi, phi
 
 
 def dirty_derivative(signal: npt.ArrayLike, eta: npt.ArrayLike, tau: float) -> FloatArray:
@@ -57,9 +70,9 @@ def filter_step(
     -------
     eta_next, phi : the state for the next sample and the estimate phi_k (m/s)
     """
-    e = np.asarray(eta, dtype=np.float64)
-    phi = (np.asarray(signal, dtype=np.float64) - e) / (tau + dt)
-    return e + dt * phi, phi
+    return filter_update(
+        np.asarray(eta, dtype=np.float64), np.asarray(signal, dtype=np.float64), dt, tau
+    )
 
 
 def initial_filter_state(signal0: npt.ArrayLike, init: FilterInit) -> FloatArray:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 
@@ -29,6 +29,25 @@ from formtrack.formation import Formation
 LawName = Literal["gamma1", "gamma2", "none"]
 Velocities = Literal["exact", "approximate"]
 LAWS: tuple[LawName, ...] = ("gamma1", "gamma2", "none")
+#: A float or an array of them: the element-wise rules below take either.
+Value = TypeVar("Value", float, FloatArray)
+
+
+def tracking_feedback(gain: Value, error: Value) -> Value:
+    """``-gain * error``, the tracking term of every law (``error = z_i - z_i*``, m; gain 1/s).
+
+    Branch-free, on floats or arrays: :func:`control` calls it on arrays, and the compiled
+    kernels inline it per robot (``numba.njit(inline="always")``), as they do
+    :func:`tracking_command`.
+    """
+    return -gain * error
+
+
+def tracking_command(gain: Value, error: Value, feed_forward: Value) -> Value:
+    """``-gain * error + feed_forward``: :func:`tracking_feedback` plus a feed-forward velocity
+    (m/s), eqs. (4), (5), (17), (18). (Written out, not calling it: numba inlines only numba
+    functions.)"""
+    return -gain * error + feed_forward
 
 
 @dataclass(frozen=True)
@@ -118,7 +137,7 @@ def control(
     u : (..., n, 2) array, m/s
     """
     v_path = np.asarray(v_path, dtype=np.float64)
-    u = _negated_gains(law, formation) * formation.errors(z, m)
+    u = tracking_feedback(_gain_column(law, formation), formation.errors(z, m))
     if law.name == "gamma1":  # the leader and every follower add the path velocity
         u += v_path[..., None, :]
         return u
@@ -140,11 +159,11 @@ def control(
 
 
 @lru_cache(maxsize=4)
-def _negated_gains(law: Law, formation: Formation) -> FloatArray:
-    """``(n, 1)`` read-only ``-law.gains(formation)``, worked out once per law and formation
+def _gain_column(law: Law, formation: Formation) -> FloatArray:
+    """``(n, 1)`` read-only ``law.gains(formation)``, worked out once per law and formation
     (the live loop evaluates the law every few milliseconds). The cache holds the formations
     it is keyed on (by identity), so it stays small: a sweep of large fleets keeps at most a
     few alive."""
-    g = -law.gains(formation)[:, None]
+    g = law.gains(formation)[:, None]
     g.setflags(write=False)
     return g

@@ -15,11 +15,62 @@ engines drive through one interface:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
 from formtrack._types import BoolArray, FloatArray
+
+#: A float or an array of them: the element-wise rules below take either.
+Value = TypeVar("Value", float, FloatArray)
+#: The smallest positive double: a floor that changes no positive number.
+_TINY = 5e-324
+
+# Element-wise rules, branch-free, on floats or arrays. The functions on fleets below call them
+# on arrays, and the compiled kernels inline them per robot (``numba.njit(inline="always")``),
+# so both run one definition. (The kernels keep their own exact arc step; see
+# formtrack.sim.compiled.kernels.scalar.arc_step.)
+
+
+def point_step(z: Value, u: Value, dt: float) -> Value:
+    """``z + dt u``: a point robot's exact motion over a hold period (m)."""
+    return z + dt * u
+
+
+def linearizing_pair(
+    cos_th: Value, sin_th: Value, ux: Value, uy: Value, l: float
+) -> tuple[Value, Value]:
+    """``(v, w) = A^-1(theta) u_bar`` of eq. (31) without its 1/2, from cos and sin of theta."""
+    return cos_th * ux + sin_th * uy, (-sin_th * ux + cos_th * uy) / l
+
+
+def wheel_pair(v: Value, w: Value, r: float, L: float) -> tuple[Value, Value]:
+    """``(w_r, w_l)`` (rad/s) of ``(v, w)``, eqs. (32)-(33)."""
+    forward = v / r
+    turn = L / (2 * r) * w
+    return forward + turn, forward - turn
+
+
+def body_pair(wr: Value, wl: Value, r: float, L: float) -> tuple[Value, Value]:
+    """``(v, w)`` of wheel speeds ``(w_r, w_l)``: the inverse of :func:`wheel_pair`."""
+    return 0.5 * r * (wr + wl), r * (wr - wl) / L
+
+
+def wheel_limit_scale(wr: Value, wl: Value, limit: float) -> tuple[Value, bool | BoolArray]:
+    """The common factor that brings both wheels within ``limit`` (rad/s, > 0), and whether it
+    binds: ``limit / peak`` above the limit, exactly 1 at or below it (also for ``limit = inf``
+    and wheels at rest), ``peak = max(|w_r|, |w_l|)``. No division by zero: the kernels'
+    error model raises on one."""
+    peak = np.maximum(np.abs(wr), np.abs(wl))
+    scale: Value = np.maximum(np.minimum(peak, limit), _TINY) / np.maximum(peak, _TINY)
+    return scale, peak > limit
+
+
+def round_rim_speed(wheel: Value, r: float, step: float) -> Value:
+    """A wheel speed (rad/s) whose rim speed is rounded to a multiple of ``step`` (m/s)."""
+    out: Value = np.rint(wheel * r / step) * step / r
+    return out
 
 
 def controlled_point(poses: npt.ArrayLike, l: float) -> FloatArray:
@@ -44,10 +95,8 @@ def linearizing_command(poses: npt.ArrayLike, u_bar: npt.ArrayLike, l: float) ->
     p = np.asarray(poses, dtype=np.float64)
     u = np.asarray(u_bar, dtype=np.float64)
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    v = c * u[..., 0] + s * u[..., 1]
-    out = np.empty((*v.shape, 2))  # cheaper than np.stack on the live loop's tiny arrays
-    out[..., 0] = v
-    np.divide(-s * u[..., 0] + c * u[..., 1], l, out=out[..., 1])
+    out = np.empty((*c.shape, 2))  # cheaper than np.stack on the live loop's tiny arrays
+    out[..., 0], out[..., 1] = linearizing_pair(c, s, u[..., 0], u[..., 1], l)
     return out
 
 
@@ -84,21 +133,16 @@ def wheel_speeds(vw: npt.ArrayLike, r: float, L: float) -> FloatArray:
     w_l on the right-hand sides; they mean the robot's angular velocity w).
     """
     c = np.asarray(vw, dtype=np.float64)
-    v, w = c[..., 0], c[..., 1]
     out = np.empty(c.shape)
-    forward, turn = v / r, L / (2 * r) * w
-    np.add(forward, turn, out=out[..., 0])
-    np.subtract(forward, turn, out=out[..., 1])
+    out[..., 0], out[..., 1] = wheel_pair(c[..., 0], c[..., 1], r, L)
     return out
 
 
 def body_speeds(wheels: npt.ArrayLike, r: float, L: float) -> FloatArray:
     """``[v, w]`` from wheel speeds ``[w_r, w_l]``: the inverse of :func:`wheel_speeds`."""
     ww = np.asarray(wheels, dtype=np.float64)
-    wr, wl = ww[..., 0], ww[..., 1]
     out = np.empty(ww.shape)
-    np.multiply(0.5 * r, wr + wl, out=out[..., 0])
-    np.divide(r * (wr - wl), L, out=out[..., 1])
+    out[..., 0], out[..., 1] = body_pair(ww[..., 0], ww[..., 1], r, L)
     return out
 
 
@@ -109,18 +153,16 @@ def saturate_wheels(wheels: npt.ArrayLike, limit: float) -> tuple[FloatArray, Bo
     of the robots that were saturated.
     """
     ww = np.asarray(wheels, dtype=np.float64)
-    peak = np.maximum.reduce(np.abs(ww), axis=-1)
-    over = peak > limit
+    scale, over = wheel_limit_scale(ww[..., 0], ww[..., 1], limit)
+    over = np.asarray(over)
     if not np.logical_or.reduce(over, axis=None):  # nothing to scale (the usual case)
         return ww.copy(), over
-    scale = np.where(over, limit / np.where(over, peak, 1.0), 1.0)
     return ww * scale[..., None], over
 
 
 def quantize_wheels(wheels: npt.ArrayLike, r: float, step: float = 1e-3) -> FloatArray:
     """Round each wheel's rim speed to a multiple of ``step`` m/s (the Create's 1 mm/s)."""
-    ww = np.asarray(wheels, dtype=np.float64)
-    return (ww * r / step).round() * step / r
+    return round_rim_speed(np.asarray(wheels, dtype=np.float64), r, step)
 
 
 @dataclass(frozen=True)
@@ -143,7 +185,7 @@ class PointModel:
 
     def step(self, states: FloatArray, command: FloatArray, dt: float) -> FloatArray:
         """Exact motion over a hold period: z + u dt."""
-        return states + dt * command
+        return point_step(states, command, dt)
 
 
 @dataclass(frozen=True)

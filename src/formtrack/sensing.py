@@ -10,10 +10,14 @@ heading noise), so quantisation shows up in the heading as it would on the real 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from formtrack._types import FloatArray
+
+#: A float or an array of them: the element-wise rule below takes either.
+Value = TypeVar("Value", float, FloatArray)
 
 
 @dataclass(frozen=True)
@@ -46,12 +50,21 @@ class Sensing:
         return self == Sensing(seed=self.seed)
 
 
+def round_to_grid(x: Value, step: float) -> Value:
+    """``x`` to the nearest multiple of ``step`` (> 0), halves to even, element by element.
+
+    Branch-free, on floats or arrays: :func:`quantize` calls it on arrays, and the compiled
+    kernels inline it per mark (``numba.njit(inline="always")``).
+    """
+    out: Value = np.rint(x / step) * step
+    return out
+
+
 def quantize(x: FloatArray, step: float) -> FloatArray:
     """Round to the nearest multiple of ``step``; identity for step 0."""
     if step <= 0:
         return x
-    out: FloatArray = np.round(x / step) * step
-    return out
+    return round_to_grid(x, step)
 
 
 def measure_points(z: FloatArray, sensing: Sensing, rng: np.random.Generator) -> FloatArray:

@@ -21,6 +21,13 @@ import numpy as np
 from numba import njit
 
 from formtrack.sim.compiled.kernels.distance import min_distance_member
+from formtrack.sim.compiled.kernels.formulas import (
+    filter_update,
+    linearizing_pair,
+    point_step,
+    tracking_command,
+    tracking_feedback,
+)
 from formtrack.sim.compiled.kernels.scalar import (
     actuate,
     arc_step,
@@ -226,10 +233,8 @@ def chain_tile(
                         exs[q] = zmx[q]
                         eys[q] = zmy[q]
                 for q in range(q0, nb):
-                    phx[q] = (zmx[q] - exs[q]) / (tau + el)
-                    phy[q] = (zmy[q] - eys[q]) / (tau + el)
-                    exs[q] = exs[q] + el * phx[q]
-                    eys[q] = eys[q] + el * phy[q]
+                    exs[q], phx[q] = filter_update(exs[q], zmx[q], el, tau)
+                    eys[q], phy[q] = filter_update(eys[q], zmy[q], el, tau)
                 if q0 == 1:
                     phx[0] = np.nan
                     phy[0] = np.nan
@@ -265,24 +270,24 @@ def chain_tile(
             # ---- B: the law, u = -g (zm - zm_parent - c) + feed-forward
             if law == GAMMA1:
                 for q in range(m1):
-                    ux[q] = -gk * (zmx[q] - pzx[q]) + vpx
-                    uy[q] = -gk * (zmy[q] - pzy[q]) + vpy
-                ux[m1] = -gtop * (zmx[m1] - pzx[m1]) + vpx
-                uy[m1] = -gtop * (zmy[m1] - pzy[m1]) + vpy
+                    ux[q] = tracking_command(gk, zmx[q] - pzx[q], vpx)
+                    uy[q] = tracking_command(gk, zmy[q] - pzy[q], vpy)
+                ux[m1] = tracking_command(gtop, zmx[m1] - pzx[m1], vpx)
+                uy[m1] = tracking_command(gtop, zmy[m1] - pzy[m1], vpy)
             elif g2approx:
                 for q in range(m1):
-                    ux[q] = -gk * (zmx[q] - pzx[q]) + phx[q + 1]
-                    uy[q] = -gk * (zmy[q] - pzy[q]) + phy[q + 1]
+                    ux[q] = tracking_command(gk, zmx[q] - pzx[q], phx[q + 1])
+                    uy[q] = tracking_command(gk, zmy[q] - pzy[q], phy[q + 1])
                 ffx_top = vpx if leader else hin[j, H_PHX]
                 ffy_top = vpy if leader else hin[j, H_PHY]
-                ux[m1] = -gtop * (zmx[m1] - pzx[m1]) + ffx_top
-                uy[m1] = -gtop * (zmy[m1] - pzy[m1]) + ffy_top
+                ux[m1] = tracking_command(gtop, zmx[m1] - pzx[m1], ffx_top)
+                uy[m1] = tracking_command(gtop, zmy[m1] - pzy[m1], ffy_top)
             else:
                 for q in range(m1):
-                    ux[q] = -gk * (zmx[q] - pzx[q])
-                    uy[q] = -gk * (zmy[q] - pzy[q])
-                ux[m1] = -gtop * (zmx[m1] - pzx[m1])
-                uy[m1] = -gtop * (zmy[m1] - pzy[m1])
+                    ux[q] = tracking_feedback(gk, zmx[q] - pzx[q])
+                    uy[q] = tracking_feedback(gk, zmy[q] - pzy[q])
+                ux[m1] = tracking_feedback(gtop, zmx[m1] - pzx[m1])
+                uy[m1] = tracking_feedback(gtop, zmy[m1] - pzy[m1])
                 if leader:
                     ux[m1] = ux[m1] + vpx
                     uy[m1] = uy[m1] + vpy
@@ -366,8 +371,7 @@ def chain_tile(
             # ---- D: actuators and the exact step over the hold period
             if unicycle:
                 for q in range(nb):
-                    sv[q] = cm[q] * ux[q] + sm[q] * uy[q]
-                    sw[q] = (-sm[q] * ux[q] + cm[q] * uy[q]) / el_
+                    sv[q], sw[q] = linearizing_pair(cm[q], sm[q], ux[q], uy[q], el_)
                 if actuated:
                     saturated = 0
                     for q in range(nb):
@@ -393,8 +397,8 @@ def chain_tile(
                         RC[ri, b, a + q, 1] = uy[q]
                 if k < steps:
                     for q in range(nb):
-                        xs[q] = xs[q] + dt * ux[q]
-                        ys[q] = ys[q] + dt * uy[q]
+                        xs[q] = point_step(xs[q], ux[q], dt)
+                        ys[q] = point_step(ys[q], uy[q], dt)
         loc_a, loc_b = loc_b, loc_a
         first = False
         top = a

@@ -22,6 +22,13 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from formtrack.sim.compiled.kernels.formulas import (
+    filter_update,
+    linearizing_pair,
+    point_step,
+    tracking_command,
+    tracking_feedback,
+)
 from formtrack.sim.compiled.kernels.scalar import (
     actuate,
     arc_step,
@@ -197,10 +204,8 @@ def _member_block(
                 emx[:] = pmx
                 emy[:] = pmy
             for q in range(nl):
-                px = (pmx[q] - emx[q]) / (tau[q] + el)
-                py = (pmy[q] - emy[q]) / (tau[q] + el)
-                emx[q] = emx[q] + el * px
-                emy[q] = emy[q] + el * py
+                emx[q], px = filter_update(emx[q], pmx[q], el, tau[q])
+                emy[q], py = filter_update(emy[q], pmy[q], el, tau[q])
                 vpx[q] = px
                 vpy[q] = py
                 dx = px - dmx[q]
@@ -244,10 +249,8 @@ def _member_block(
                     exr[:] = zmx[i]
                     eyr[:] = zmy[i]
                 for q in range(nl):
-                    phx[i, q] = (zmx[i, q] - exr[q]) / (tau[q] + el)
-                    phy[i, q] = (zmy[i, q] - eyr[q]) / (tau[q] + el)
-                    exr[q] = exr[q] + el * phx[i, q]
-                    eyr[q] = eyr[q] + el * phy[i, q]
+                    exr[q], phx[i, q] = filter_update(exr[q], zmx[i, q], el, tau[q])
+                    eyr[q], phy[i, q] = filter_update(eyr[q], zmy[i, q], el, tau[q])
         # ---- B: the law u = -g (zm - zm_parent - c) + feed-forward, and the true errors,
         # from the leader (row n - 1, parent: the path) down.
         wrow = 0.0
@@ -262,8 +265,8 @@ def _member_block(
             if i == n - 1:
                 # The leader: the path is its parent, and it feeds forward the path velocity.
                 for q in range(nl):
-                    ux[i, q] = -gkm[q] * (zmx[i, q] - pmx[q]) + vpx[q]
-                    uy[i, q] = -gkm[q] * (zmy[i, q] - pmy[q]) + vpy[q]
+                    ux[i, q] = tracking_command(gkm[q], zmx[i, q] - pmx[q], vpx[q])
+                    uy[i, q] = tracking_command(gkm[q], zmy[i, q] - pmy[q], vpy[q])
                     etx = ztx[i, q] - pmx[q]
                     ety = zty[i, q] - pmy[q]
                     ee[i, q] = etx * etx + ety * ety
@@ -276,8 +279,8 @@ def _member_block(
                 oxr = OX[i, b0:b1]
                 oyr = OY[i, b0:b1]
                 for q in range(nl):
-                    ax = -gk[q] * (zmx[i, q] - (zmx[i + 1, q] + oxr[q]))
-                    ay = -gk[q] * (zmy[i, q] - (zmy[i + 1, q] + oyr[q]))
+                    ax = tracking_feedback(gk[q], zmx[i, q] - (zmx[i + 1, q] + oxr[q]))
+                    ay = tracking_feedback(gk[q], zmy[i, q] - (zmy[i + 1, q] + oyr[q]))
                     if law == GAMMA1:
                         ax = ax + vpx[q]
                         ay = ay + vpy[q]
@@ -327,8 +330,7 @@ def _member_block(
             if unicycle:
                 thr = TH[i, b0:b1]
                 for q in range(nl):
-                    v = cm[i, q] * ux[i, q] + sm[i, q] * uy[i, q]
-                    w = (-sm[i, q] * ux[i, q] + cm[i, q] * uy[i, q]) / ell[q]
+                    v, w = linearizing_pair(cm[i, q], sm[i, q], ux[i, q], uy[i, q], ell[q])
                     if actuated:
                         v, w, saturated = actuate(
                             v, w, rad[q], axle[q], lim[q], wq[q], sat_on, wq_on
@@ -340,8 +342,8 @@ def _member_block(
                         )
             elif k < steps:
                 for q in range(nl):
-                    xr[q] = xr[q] + dt * ux[i, q]
-                    yr[q] = yr[q] + dt * uy[i, q]
+                    xr[q] = point_step(xr[q], ux[i, q], dt)
+                    yr[q] = point_step(yr[q], uy[i, q], dt)
         # ---- metrics of the sample (formtrack.sim.compiled.kernels.window.fold, per lane)
         h = k * dt - (k - 1) * dt
         for q in range(nl):

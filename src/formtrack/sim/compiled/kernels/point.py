@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from formtrack.sim.compiled.kernels.formulas import point_step, tracking_command
 from formtrack.sim.compiled.kernels.scalar import (
     add_reassoc,
     block_max,
@@ -82,8 +83,8 @@ def _fused_sample(
             acc = add_reassoc(acc, e2)
             if keep:
                 ee[q] = e2
-            xs[q] = xq + dt * (-gk * ex + ffx)
-            ys[q] = yq + dt * (-gk * ey + ffy)
+            xs[q] = point_step(xq, tracking_command(gk, ex, ffx), dt)
+            ys[q] = point_step(yq, tracking_command(gk, ey, ffy), dt)
     else:
         cx = offx[0]
         cy = offy[0]
@@ -96,15 +97,15 @@ def _fused_sample(
             acc = add_reassoc(acc, e2)
             if keep:
                 ee[q] = e2
-            xs[q] = xq + dt * (-gk * ex + ffx)
-            ys[q] = yq + dt * (-gk * ey + ffy)
+            xs[q] = point_step(xq, tracking_command(gk, ex, ffx), dt)
+            ys[q] = point_step(yq, tracking_command(gk, ey, ffy), dt)
     ex = xs[m1] - ptx
     ey = ys[m1] - pty
     e2 = ex * ex + ey * ey
     acc += e2
     ee[m1] = e2
-    xs[m1] = xs[m1] + dt * (-gtop * ex + fx_top)
-    ys[m1] = ys[m1] + dt * (-gtop * ey + fy_top)
+    xs[m1] = point_step(xs[m1], tracking_command(gtop, ex, fx_top), dt)
+    ys[m1] = point_step(ys[m1], tracking_command(gtop, ey, fy_top), dt)
     return acc
 
 
@@ -273,13 +274,13 @@ def point_tile(
                         cy = oy[q] if per_link else oy[0]
                         ex = xs[q] - (xs[q + 1] + cx)
                         ey = ys[q] - (ys[q + 1] + cy)
-                        ux[q] = -gk * ex + ffx
-                        uy[q] = -gk * ey + ffy
+                        ux[q] = tracking_command(gk, ex, ffx)
+                        uy[q] = tracking_command(gk, ey, ffy)
                     else:
                         ex = xs[q] - ptx
                         ey = ys[q] - pty
-                        ux[q] = -gtop * ex + fx_top
-                        uy[q] = -gtop * ey + fy_top
+                        ux[q] = tracking_command(gtop, ex, fx_top)
+                        uy[q] = tracking_command(gtop, ey, fy_top)
                     ee[q] = ex * ex + ey * ey
                     if record and row:
                         ri = k // oe - row0
@@ -295,8 +296,8 @@ def point_tile(
                 e2l[j] += block_sum(ee, nb)
                 if k < steps:
                     for q in range(nb):
-                        xs[q] = xs[q] + dt * ux[q]
-                        ys[q] = ys[q] + dt * uy[q]
+                        xs[q] = point_step(xs[q], ux[q], dt)
+                        ys[q] = point_step(ys[q], uy[q], dt)
             # Per-robot work on output rows, from each robot's ||e_i||^2 left in ee.
             if row and k >= k_late:
                 ampmax = max(ampmax, math.sqrt(block_max(ee, nb, box)))

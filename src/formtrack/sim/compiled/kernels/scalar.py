@@ -1,12 +1,13 @@
-"""Scalar building blocks of the kernels: sin/cos, quantisers, actuators, the arc step, sums.
+"""Scalar building blocks of the kernels: sin/cos, the camera, actuators, the arc step, sums.
 
-Each function re-expresses one piece of the reference engine's arithmetic for one robot, in
-the same order of operations, so the kernels that call it stay equal to the reference to
-rounding: :func:`quantize` is :func:`formtrack.sensing.quantize`, :func:`measure_pose` the
-quantising camera of :func:`formtrack.sensing.measure_poses`, :func:`actuate` the wheel limit
-and quantisation of :class:`formtrack.models.UnicycleModel`, :func:`arc_step`
-:func:`formtrack.models.arc_step`. They are inlined into the kernels' loops (``inline``), which
-LLVM then vectorises.
+:func:`quantize` and :func:`actuate` are the numpy modules' own rules
+(:mod:`.formulas`: :func:`formtrack.sensing.round_to_grid`, the wheel rules of
+:mod:`formtrack.models`), with the actuator flags of the layout around them. Two rules keep a
+form of their own, for speed, each with its reason beside it: :func:`measure_pose` (the
+quantising camera of :func:`formtrack.sensing.measure_poses`) and :func:`arc_step`
+(:func:`formtrack.models.arc_step`); ``tests/test_compiled_engine.py`` keeps them equal to the
+reference engine, to rounding. All are inlined into the kernels' loops (``inline``), which LLVM
+then vectorises.
 """
 
 from __future__ import annotations
@@ -19,6 +20,14 @@ from typing import Any, cast
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
+
+from formtrack.sim.compiled.kernels.formulas import (
+    body_pair,
+    round_rim_speed,
+    round_to_grid,
+    wheel_limit_scale,
+    wheel_pair,
+)
 
 # Cephes' minimax polynomials for sin and cos on [-pi/4, pi/4] and the three-part pi/4 of its
 # Cody-Waite reduction: within 2 ulp of libm for |x| < 1e8, and written without calls or
@@ -88,10 +97,8 @@ def sincos(x: float) -> tuple[float, float]:
     return s, c
 
 
-@njit(cache=True, inline="always")
-def quantize(x: float, step: float) -> float:
-    """``np.round(x / step) * step`` (round half to even), as :func:`formtrack.sensing.quantize`."""
-    return float(np.rint(x / step) * step)
+#: ``np.rint(x / step) * step``: :func:`formtrack.sensing.round_to_grid` itself.
+quantize = round_to_grid
 
 
 @njit(cache=True, inline="always")
@@ -102,6 +109,9 @@ def measure_pose(
 
     ``(x, y)`` is the axle point, ``(ztx, zty)`` the true controlled point ``l`` ahead; both are
     quantised to the grid ``sq`` and the heading is the direction between them.
+
+    Own form, for speed: the reference takes ``arctan2`` of the marks' difference and then its
+    cos and sin; here the normalised difference is cos and sin directly (no trigonometry).
     """
     rx = quantize(x, sq)
     ry = quantize(y, sq)
@@ -119,22 +129,22 @@ def actuate(
 ) -> tuple[float, float, int]:
     """Wheel limit (a common scale) and wheel quantisation of a unicycle command.
 
-    Returns the ``(v, w)`` the wheels deliver and 1 when the limit scaled the command.
+    Returns the ``(v, w)`` the wheels deliver and 1 when the limit scaled the command. The
+    rules are :mod:`formtrack.models`' (``wheel_pair``, ``wheel_limit_scale``,
+    ``round_rim_speed``, ``body_pair``); the flags (the model's options) choose them.
     """
-    wr = v / r + axle / (2 * r) * w
-    wl = v / r - axle / (2 * r) * w
+    wr, wl = wheel_pair(v, w, r, axle)
     saturated = 0
     if sat_on:
-        peak = max(abs(wr), abs(wl))
-        if peak > lim:
-            scale = lim / peak
-            wr = wr * scale
-            wl = wl * scale
-            saturated = 1
+        scale, over = wheel_limit_scale(wr, wl, lim)
+        wr = wr * scale
+        wl = wl * scale
+        saturated = 1 if over else 0
     if wq_on:
-        wr = np.rint(wr * r / wq) * wq / r
-        wl = np.rint(wl * r / wq) * wq / r
-    return 0.5 * r * (wr + wl), r * (wr - wl) / axle, saturated
+        wr = round_rim_speed(wr, r, wq)
+        wl = round_rim_speed(wl, r, wq)
+    vb, wb = body_pair(wr, wl, r, axle)
+    return vb, wb, saturated
 
 
 @njit(cache=True, inline="always")
@@ -142,7 +152,12 @@ def arc_step(
     x: float, y: float, th: float, ct: float, st: float, v: float, w: float, dt: float
 ) -> tuple[float, float, float]:
     """The exact unicycle motion over a hold period: the chord ``v dt sinc(w dt / 2)`` along
-    ``theta + w dt / 2`` (``ct, st`` are cos and sin of ``th``)."""
+    ``theta + w dt / 2`` (``ct, st`` are cos and sin of ``th``).
+
+    Own form, for speed: the reference evaluates ``np.sinc`` and cos, sin of the chord's heading;
+    here the heading is turned by the half angle from the cos and sin of ``th`` that the kernel
+    already has (one vectorised :func:`sincos` of a small angle instead of two libm calls).
+    """
     half = 0.5 * w * dt
     sh, ch = sincos(half)
     chord = v * dt * (sh / half if half != 0.0 else 1.0)

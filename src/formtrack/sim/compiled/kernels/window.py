@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from formtrack.sim.compiled.kernels.formulas import filter_update
 from formtrack.sim.compiled.slots import (
     A_DFINAL,
     A_DINT,
@@ -67,10 +68,8 @@ def path_velocity(
             if k == 0 and init_meas:
                 EM[u, 0] = mx
                 EM[u, 1] = my
-            px = (mx - EM[u, 0]) / (tau + el)
-            py = (my - EM[u, 1]) / (tau + el)
-            EM[u, 0] = EM[u, 0] + el * px
-            EM[u, 1] = EM[u, 1] + el * py
+            EM[u, 0], px = filter_update(EM[u, 0], mx, el, tau)
+            EM[u, 1], py = filter_update(EM[u, 1], my, el, tau)
             VP[s - s0, 0] = px
             VP[s - s0, 1] = py
             if c == 0:
