@@ -41,6 +41,7 @@ from formtrack.sim.compiled.slots import (
     S_STEPS,
     S_T,
     S_W,
+    RobotLanes,
 )
 from formtrack.sim.compiled.tuning import Tuning
 
@@ -183,10 +184,12 @@ def run_robot_lanes(
         E2P = np.zeros((U, wb))
         D2P = np.zeros((U, wb))
         SATP = np.zeros((U, wb), dtype=np.int64)
-        kern.advance(
-            X, Y, TH, EX, EY, EM, pk.OFF, M, DM, pk.PAR, pk.FL, SZ, dt, E2P, D2P, SATP, AMP, RMS,
-            AMAX, MIND, RS, RC, RE, RD, HIST, GH, ACC,
+        arrays = RobotLanes(
+            X=X, Y=Y, TH=TH, EX=EX, EY=EY, EM=EM, OFF=pk.OFF, M=M, DM=DM, PAR=pk.PAR, FL=pk.FL,
+            SZ=SZ, E2P=E2P, D2P=D2P, SATP=SATP, AMP=AMP, RMS=RMS, AMAX=AMAX, MIND=MIND, RS=RS,
+            RC=RC, RE=RE, RD=RD, HIST=HIST, GH=GH, ACC=ACC,
         )  # fmt: skip
+        kern.advance(arrays, dt)
         if P > 1:
             kern.combine(E2P, D2P, SATP, P, k0, pk.steps, pk.oe, dt, ACC)
         k0 += wk

@@ -3,10 +3,15 @@
 The kernels take their options as two small integer vectors (``FL`` flags, ``SZ`` sizes) and
 one float matrix (``PAR``, a row per member) instead of a dozen scalar arguments, so one
 compiled signature serves every law, model and sensor. :mod:`formtrack.sim.compiled.engine`
-fills them.
+fills them. The robot-lane kernels take all their arrays as one :class:`RobotLanes` (a named
+tuple, which numba passes as a struct of arrays), whose docstring gives every shape and unit.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
+
+from formtrack._types import FloatArray, IntArray
 
 #: Law codes of the kernels.
 GAMMA1, GAMMA2, NONE = 0, 1, 2
@@ -36,3 +41,40 @@ N_HISTORY = 8
 # at the last sample, saturated samples, ||delta|| at the last sample.
 A_EINT, A_ELAST, A_DINT, A_DLAST, A_EMAX, A_EFINAL, A_SAT, A_DFINAL = range(8)
 N_ACC = 8
+
+
+class RobotLanes(NamedTuple):
+    """The arrays of the robot-lane kernels (:func:`formtrack.sim.compiled.kernels.advance`).
+
+    ``B`` members, ``n`` robots (row ``n - 1`` the leader), ``P`` chunks per member (``U = B P``
+    work units), ``W`` samples in the window, ``T`` samples per tile, ``R`` output rows in the
+    run, ``d`` state columns (2 points, 3 unicycles). Arrays marked "dummy" are ``(1, 1)`` (or
+    ``(1, 1, 1, 1)``) when their option is off. Positions in m, velocities in m/s, headings in rad.
+    """
+
+    X: FloatArray  # (B, n) x of every robot (updated in place)
+    Y: FloatArray  # (B, n) y
+    TH: FloatArray  # (B, n) heading theta (unicycles; else dummy)
+    EX: FloatArray  # (B, n) filter states eta_i, x (gamma2-approximate; else dummy)
+    EY: FloatArray  # (B, n) filter states eta_i, y
+    EM: FloatArray  # (U, 2) each unit's copy of the path filter's state eta_m
+    OFF: FloatArray  # (1 or B, 1 or n, 2) offsets c_i of each robot's link, row n - 1 zero
+    M: FloatArray  # (1 or B, W, 2) the path m(t) at the window's samples
+    DM: FloatArray  # (1 or B, W, 2) its velocity dm/dt
+    PAR: FloatArray  # (B, N_PARAMS) per-member parameters, columns P_*
+    FL: IntArray  # (N_FLAGS,) options, slots F_*
+    SZ: IntArray  # (N_SIZES,) sizes and the window, slots S_*
+    E2P: FloatArray  # (U, W) per-unit sums of ||e_i||^2 per sample (P > 1; else (U, 1))
+    D2P: FloatArray  # (U, W) per-unit sums of ||delta_i||^2 per sample
+    SATP: IntArray  # (U, W) per-unit saturation flag per sample
+    AMP: FloatArray  # (B, n) per-robot steady-state amplitude (per-robot metrics; else dummy)
+    RMS: FloatArray  # (B, n) per-robot integral of ||e_i||^2 (m^2 s)
+    AMAX: FloatArray  # (U,) each unit's steady-state amplitude (m)
+    MIND: FloatArray  # (B,) smallest inter-robot distance so far (m)
+    RS: FloatArray  # (R, B, n, d) recorded states (records; else dummy)
+    RC: FloatArray  # (R, B, n, 2) recorded commands
+    RE: FloatArray  # (R, B, n, 2) recorded errors e_i
+    RD: FloatArray  # (R, B, n + 1, 2) recorded deltas, the path filter's last
+    HIST: FloatArray  # (U, 2, T, N_HISTORY) bottom-robot history handed down, double-buffered
+    GH: FloatArray  # (U, 2, T) ghost rows of the fused point tile (chunks side by side)
+    ACC: FloatArray  # (B, N_ACC) the metric accumulators, columns A_*

@@ -22,6 +22,9 @@ Two layouts of the vector lanes:
   side, each recomputing the few robots above it (there the reach of a sample is one robot).
 * batch members in the lanes, for many short chains (:mod:`.members`), states ``(n, B)``.
 
+The formulas (the law, the filter, the sensor grid, kinematics, wheel limits and quantisation)
+are the numpy modules' own, inlined (:mod:`.formulas`). The robot-lane kernels take their arrays
+as one :class:`~formtrack.sim.compiled.slots.RobotLanes` named tuple (shapes and units there).
 Helpers: :mod:`.scalar` (sin/cos, quantisers, actuators, the arc step, sums), :mod:`.window`
 (the path filter and the folding of per-sample sums into metrics), :mod:`.distance` (the
 smallest inter-robot distance). The slots of the packed arguments are in

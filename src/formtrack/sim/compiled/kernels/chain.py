@@ -90,17 +90,67 @@ from formtrack.sim.compiled.slots import (
 N_SCRATCH = 21
 
 
-@njit(cache=True)
-def chain_tile(
-    u: int, tile: int, X: Any, Y: Any, TH: Any, EX: Any, EY: Any, EM: Any, OFF: Any, M: Any,
-    DM: Any, PAR: Any, FL: Any, SZ: Any, dt: float, E2P: Any, D2P: Any, SATP: Any, AMP: Any,
-    RMS: Any, AMAX: Any, MIND: Any, RS: Any, RC: Any, RE: Any, RD: Any, HIST: Any, ACC: Any,
+@njit(cache=True, inline="always")
+def _keep_row(
+    A: Any, b: int, a: int, nb: int, k: int, ri: int, dt: float, steps: int, oe: int,
+    k_late: int, per_robot: bool, record: bool, unicycle: bool, approx: bool, g2approx: bool,
+    ee: Any, ztx: Any, zty: Any, ptx: Any, pty: Any, xs: Any, ys: Any, ths: Any, dlx: Any,
+    dly: Any,
 ) -> None:  # fmt: skip
+    """C''. On an output row: per-robot amplitude and RMS weight, and the records ``ri``."""
+    AMP, RMS, RE, RS, RD = A.AMP, A.RMS, A.RE, A.RS, A.RD
+    tk = k * dt
+    tn = (k + oe) * dt if k + oe <= steps else tk
+    tp = (k - oe) * dt if k >= oe else tk
+    wrow = 0.5 * ((tn - tk) + (tk - tp))
+    for q in range(nb):
+        i = a + q
+        if per_robot:
+            if k >= k_late:
+                AMP[b, i] = max(AMP[b, i], math.sqrt(ee[q]))
+            RMS[b, i] += wrow * ee[q]
+        if record:
+            RE[ri, b, i, 0] = ztx[q] - ptx[q]
+            RE[ri, b, i, 1] = zty[q] - pty[q]
+            RS[ri, b, i, 0] = xs[q]
+            RS[ri, b, i, 1] = ys[q]
+            if unicycle:
+                RS[ri, b, i, 2] = ths[q]
+            if g2approx:
+                RD[ri, b, i, 0] = dlx[q]
+                RD[ri, b, i, 1] = dly[q]
+            elif approx:
+                RD[ri, b, i, 0] = np.nan
+                RD[ri, b, i, 1] = np.nan
+
+
+@njit(cache=True, inline="always")
+def _pair_distance(nb: int, xs: Any, ys: Any, best: float) -> float:
+    """The smallest distance between two of the block's robots, or ``best`` (m)."""
+    for q in range(nb):
+        for q2 in range(q + 1, nb):
+            dx = xs[q] - xs[q2]
+            dy = ys[q] - ys[q2]
+            best = min(best, math.sqrt(dx * dx + dy * dy))
+    return best
+
+
+@njit(cache=True)
+def chain_tile(u: int, tile: int, A: Any, dt: float) -> None:
     """Advance unit ``u`` (member ``u // P``, chunk ``u % P``) over tile ``tile``.
 
-    Arguments as :func:`formtrack.sim.compiled.kernels.pipeline.advance`.
+    ``A``: :class:`~formtrack.sim.compiled.slots.RobotLanes`. The phases A-D of the module's
+    docstring run per block and sample; the formulas are :mod:`.formulas`' (the numpy modules'
+    own rules, inlined), the cold phases (output rows, pair distances) are inlined helpers.
     """
+    # One function (about 250 lines) on purpose: the hot phases A-D of the sample loop, split
+    # into inlined helpers (tried: measure, filters, parents, law, actuate-and-step), took the
+    # block's ~20 scratch rows as arguments, and each call then counted references to every
+    # view once per sample, about 10% slower on 10^4 robots (gamma2). The loop stays in place.
     wide_vectors()
+    X, Y, TH, EX, EY, EM, OFF, M, DM = A.X, A.Y, A.TH, A.EX, A.EY, A.EM, A.OFF, A.M, A.DM
+    PAR, FL, SZ, E2P, D2P, SATP = A.PAR, A.FL, A.SZ, A.E2P, A.D2P, A.SATP
+    AMAX, MIND, RC, RD, HIST, ACC = A.AMAX, A.MIND, A.RC, A.RD, A.HIST, A.ACC
     n = SZ[S_N]
     P = SZ[S_P]
     T = SZ[S_T]
@@ -334,40 +384,14 @@ def chain_tile(
                     dlx[0] = np.nan
                     dly[0] = np.nan
             if row and (per_robot or record):
-                ri = k // oe - row0
-                tk = k * dt
-                tn = (k + oe) * dt if k + oe <= steps else tk
-                tp = (k - oe) * dt if k >= oe else tk
-                wrow = 0.5 * ((tn - tk) + (tk - tp))
-                for q in range(nb):
-                    i = a + q
-                    if per_robot:
-                        if k >= k_late:
-                            AMP[b, i] = max(AMP[b, i], math.sqrt(ee[q]))
-                        RMS[b, i] += wrow * ee[q]
-                    if record:
-                        RE[ri, b, i, 0] = ztx[q] - ptx[q]
-                        RE[ri, b, i, 1] = zty[q] - pty[q]
-                        RS[ri, b, i, 0] = xs[q]
-                        RS[ri, b, i, 1] = ys[q]
-                        if unicycle:
-                            RS[ri, b, i, 2] = ths[q]
-                        if g2approx:
-                            RD[ri, b, i, 0] = dlx[q]
-                            RD[ri, b, i, 1] = dly[q]
-                        elif approx:
-                            RD[ri, b, i, 0] = np.nan
-                            RD[ri, b, i, 1] = np.nan
+                _keep_row(
+                    A, b, a, nb, k, k // oe - row0, dt, steps, oe, k_late, per_robot, record,
+                    unicycle, approx, g2approx, ee, ztx, zty, ptx, pty, xs, ys, ths, dlx, dly,
+                )  # fmt: skip
             if pairs == 2:
                 MIND[b] = min(MIND[b], min_distance_member(xb, yb))
             elif pairs == 1:
-                best = MIND[b]
-                for q in range(nb):
-                    for q2 in range(q + 1, nb):
-                        dx = xs[q] - xs[q2]
-                        dy = ys[q] - ys[q2]
-                        best = min(best, math.sqrt(dx * dx + dy * dy))
-                MIND[b] = best
+                MIND[b] = _pair_distance(nb, xs, ys, MIND[b])
             # ---- D: actuators and the exact step over the hold period
             if unicycle:
                 for q in range(nb):

@@ -108,6 +108,9 @@ def _member_block(
     D2MIN: Any, ACC: Any,
 ) -> None:  # fmt: skip
     """Members ``b0 .. b1 - 1`` over the window (see :func:`advance_members`)."""
+    # One function (about 260 lines) on purpose, as the general tile (kernels.chain): the
+    # sample loop's phases share some 25 per-lane rows, which inlined helpers would take as
+    # arguments and reference-count once per sample; its formulas are kernels.formulas'.
     wide_vectors()
     n = SZ[S_N]
     k0 = SZ[S_K0]

@@ -155,19 +155,22 @@ def ghost_history(
 
 
 @njit(cache=True)
-def point_tile(
-    u: int, tile: int, X: Any, Y: Any, EM: Any, OFF: Any, M: Any, DM: Any, PAR: Any, FL: Any,
-    SZ: Any, dt: float, E2P: Any, D2P: Any, SATP: Any, AMP: Any, RMS: Any, AMAX: Any, RS: Any,
-    RC: Any, RE: Any, RD: Any, HIST: Any, GH: Any, ACC: Any,
-) -> None:  # fmt: skip
+def point_tile(u: int, tile: int, A: Any, dt: float) -> None:
     """Advance unit ``u`` over tile ``tile``: ideal point robots, gamma1 or ``none``.
 
-    Arguments as :func:`formtrack.sim.compiled.kernels.pipeline.advance`. With ``P > 1`` the chunks
-    run side by side (no pipeline): chunk ``c > 0`` first recomputes the history of its parent
-    robot from ``GH[u]``, the positions of the ``G <= T`` robots above it at the tile's start
-    (see :func:`ghost_history`).
+    ``A``: :class:`~formtrack.sim.compiled.slots.RobotLanes`. With ``P > 1`` the chunks run side
+    by side (no pipeline): chunk ``c > 0`` first recomputes the history of its parent robot
+    from ``GH[u]``, the positions of the ``G <= T`` robots above it at the tile's start (see
+    :func:`ghost_history`).
+
+    One function (about 150 lines), not split: its block and sample loops share a dozen
+    running values (the tile's views, the history buffers, the amplitude), and its hot pass is
+    already the inlined :func:`_fused_sample`.
     """
     wide_vectors()
+    X, Y, EM, OFF, M, DM, PAR, FL, SZ = A.X, A.Y, A.EM, A.OFF, A.M, A.DM, A.PAR, A.FL, A.SZ
+    E2P, D2P, SATP, AMP, RMS, AMAX = A.E2P, A.D2P, A.SATP, A.AMP, A.RMS, A.AMAX
+    RS, RC, RE, RD, HIST, GH, ACC = A.RS, A.RC, A.RE, A.RD, A.HIST, A.GH, A.ACC
     n = SZ[S_N]
     P = SZ[S_P]
     T = SZ[S_T]
