@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("numba")
 
@@ -13,13 +19,14 @@ import formtrack.sim.compiled.engine as C  # noqa: N812
 from formtrack.errors import FormtrackError
 from formtrack.formation import Formation
 from formtrack.laws import Law
-from formtrack.metrics import STEADY_STATE_FROM, compute_metrics
+from formtrack.metrics import compute_metrics
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Circle, Lemniscate
 from formtrack.scenario import parse_scenario
 from formtrack.sensing import Sensing
 from formtrack.sim import choose_engine, simulate
-from formtrack.sim.compiled.kernels import min_distance_member, sincos_array
+from formtrack.sim.compiled import Tuning
+from formtrack.sim.compiled.cache import kernel_sources, prepare_cache
 from formtrack.sim.sampled import simulate_sampled
 
 RNG = np.random.default_rng(20240611)
@@ -94,18 +101,16 @@ def test_every_law_matches_the_reference_engine(
 
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize(("name", "vel"), LAWS)
-def test_cache_blocks_tiles_and_the_chain_pipeline_match(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, threads: int
-) -> None:
+def test_cache_blocks_tiles_and_the_chain_pipeline_match(name: str, vel: str, threads: int) -> None:
     # Tiny blocks and tiles so 5 robots span several blocks, 2 chunks and a pipeline.
-    monkeypatch.setattr(C, "BLOCK", 2)
-    monkeypatch.setattr(C, "TILE", 3)
-    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    tuning = Tuning(block=2, tile=3, pipeline_min_n=4)
     law = make_law(name, vel, "measured")
     # 0.6 s is 20 tiles of 3 samples: every stage of the pipeline many times over (2 threads
     # hand over at every stage, which is slow when another job holds the second core)
     for model in (PointModel(), CREATE):
-        ref, got, res = run_both(law, model, 0.003, 0.6, distance_every=1, threads=threads)
+        ref, got, res = run_both(
+            law, model, 0.003, 0.6, distance_every=1, threads=threads, tuning=tuning
+        )
         assert res.metadata["chunks_per_member"] == threads
         assert_same(ref, got, 1e-11)
 
@@ -117,15 +122,13 @@ POINT_LAWS = [(name, vel) for name in ("gamma1", "none") for vel in ("exact", "a
 @pytest.mark.parametrize("offsets", ["per link", "repeated"])
 @pytest.mark.parametrize(("name", "vel"), POINT_LAWS)
 def test_the_fused_point_tile_matches_the_reference(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, offsets: str, threads: int, ghost: int
+    name: str, vel: str, offsets: str, threads: int, ghost: int
 ) -> None:
     # Ideal point robots without gamma2 take one fused pass per sample (kernels.point); tiny
     # blocks so 5 robots span several blocks; on 2 threads 2 chunks side by side, the lower
     # one recomputing the robots above it over tiles of 2 samples (an unknown parent above
     # its ghost rows) or 4 (ghost rows up to the leader).
-    monkeypatch.setattr(C, "POINT_BLOCK", 2)
-    monkeypatch.setattr(C, "GHOST_TILE", ghost)
-    monkeypatch.setattr(C, "PIPELINE_MIN_N", 4)
+    tuning = Tuning(point_block=2, ghost_tile=ghost, pipeline_min_n=4)
     law = make_law(name, vel, "measured")
     c = OFFSETS if offsets == "per link" else np.array([0.45, -0.35])
     ref = simulate_sampled(
@@ -134,7 +137,7 @@ def test_the_fused_point_tile_matches_the_reference(
     for rows in (1, 4):  # every sample an output row (records, amplitude), or one in four
         res = C.simulate_batch(
             c, PATH, law, Z0, 2.0, 0.01, output_every=rows, record=rows == 1,
-            distance_every=7, threads=threads,
+            distance_every=7, threads=threads, tuning=tuning,
         )  # fmt: skip
         assert res.metadata["fused_point_tile"] and res.metadata["chunks_per_member"] == threads
         assert threads == 1 or res.metadata["tile"] == min(ghost, 4)
@@ -166,12 +169,10 @@ def member_batch(unicycle: bool, B: int) -> tuple[list[Any], list[Any], Any, Any
 @pytest.mark.parametrize("unicycle", [False, True], ids=["point", "unicycle"])
 @pytest.mark.parametrize(("name", "vel"), LAWS)
 def test_member_lanes_match_the_reference_engine(
-    monkeypatch: pytest.MonkeyPatch, name: str, vel: str, unicycle: bool, quant: float
+    name: str, vel: str, unicycle: bool, quant: float
 ) -> None:
     # Many short chains put the members in the vector lanes (kernels.members); 11 members in
     # units of 8 (a full unit and a partial one) on 2 threads.
-    monkeypatch.setattr(C, "MEMBERS_MIN_B", 2)
-    monkeypatch.setattr(C, "MEMBERS_UNIT_ROBOTS", 40)
     B = 11
     models, paths, offsets, initial = member_batch(unicycle, B)
     laws = [
@@ -181,7 +182,7 @@ def test_member_lanes_match_the_reference_engine(
     ]  # fmt: skip
     res = C.simulate_batch(
         offsets, paths, laws, initial, 2.0, 0.01, models=models, quantization=quant,
-        output_every=2, threads=2,
+        output_every=2, threads=2, tuning=Tuning(members_min_b=2, members_unit_robots=40),
     )  # fmt: skip
     assert res.metadata["lanes"] == "members" and res.metadata["block"] == 8
     for b in (0, 7, 8, 10):
@@ -213,14 +214,15 @@ def test_member_lanes_match_the_reference_engine(
         assert res.saturated_steps.sum() > 0  # the wheel limit was exercised
 
 
-def test_member_lanes_equal_robot_lanes_on_a_large_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_member_lanes_equal_robot_lanes_on_a_large_batch() -> None:
     B = 300
     models, paths, offsets, initial = member_batch(True, B)
     laws = [Law("gamma2", "approximate", 1.7, 0.6, 0.1 + 0.001 * b) for b in range(B)]
     args = (offsets, paths, laws, initial, 1.0, 0.01)
     lanes = C.simulate_batch(*args, models=models, distance_every=5)
-    monkeypatch.setattr(C, "MEMBERS_MIN_B", B + 1)
-    robots = C.simulate_batch(*args, models=models, distance_every=5)
+    robots = C.simulate_batch(
+        *args, models=models, distance_every=5, tuning=Tuning(members_min_b=B + 1)
+    )
     assert (lanes.metadata["lanes"], robots.metadata["lanes"]) == ("members", "robots")
     for key in ("e_tilde", "delta_tilde", "final_error_norm", "max_error_norm",
                 "steady_state_amplitude_max", "min_inter_robot_distance", "final_states"):  # fmt: skip
@@ -260,7 +262,7 @@ def test_the_distance_check_at_every_sample_matches_the_reference() -> None:
     z0 = RNG.normal(0.0, 1.5, (n, 2))
     law = make_law("gamma1", "exact")
     ref = simulate_sampled(Formation.chain(offsets), PATH, law, z0, 2.0, 0.01)
-    res = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01)  # n > PAIRS_MAX_N: hashed grid
+    res = C.simulate_batch(offsets, PATH, law, z0, 2.0, 0.01)  # n > Tuning.pairs_max_n: hashed grid
     assert res.metadata["min_distance_every"] == 1
     assert res.min_inter_robot_distance[0] == pytest.approx(
         ref.metadata["min_inter_robot_distance"], abs=1e-12
@@ -278,6 +280,9 @@ def test_hashed_grid_minimum_distance_is_exact(layout: str) -> None:
         p = np.concatenate([RNG.normal(0, 1e-3, (n // 2, 2)), RNG.uniform(-50, 50, (n // 2, 2))])
     else:
         p = np.column_stack([np.arange(n) * 0.7, np.zeros(n)]) + RNG.normal(0, 0.05, (n, 2))
+    prepare_cache()  # before the kernels are imported, as the engine does
+    from formtrack.sim.compiled.kernels import min_distance_member
+
     d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
     np.fill_diagonal(d, np.inf)
     assert min_distance_member(p[:, 0].copy(), p[:, 1].copy()) == pytest.approx(d.min(), rel=1e-15)
@@ -286,6 +291,16 @@ def test_hashed_grid_minimum_distance_is_exact(layout: str) -> None:
 def test_the_vectorised_sincos_is_within_two_ulp() -> None:
     x = np.concatenate([RNG.uniform(-7, 7, 20000), RNG.uniform(-1e4, 1e4, 20000), [0.0, -0.0]])
     s, c = np.empty_like(x), np.empty_like(x)
+    prepare_cache()
+    from numba import njit
+
+    from formtrack.sim.compiled.kernels import sincos
+
+    @njit
+    def sincos_array(x: Any, s: Any, c: Any) -> None:
+        for i in range(x.shape[0]):
+            s[i], c[i] = sincos(x[i])
+
     sincos_array(x, s, c)
     assert np.all(
         np.abs(s - np.sin(x)) <= 2 * np.spacing(np.maximum(np.abs(np.sin(x)), 1e-300)) + 1e-16
@@ -293,10 +308,6 @@ def test_the_vectorised_sincos_is_within_two_ulp() -> None:
     assert np.all(
         np.abs(c - np.cos(x)) <= 2 * np.spacing(np.maximum(np.abs(np.cos(x)), 1e-300)) + 1e-16
     )
-
-
-def test_steady_state_fraction_is_the_metrics_one() -> None:
-    assert C.STEADY_STATE_FROM == STEADY_STATE_FROM
 
 
 def fleet(n: int, engine: str = "auto", **sim: Any) -> dict[str, Any]:
@@ -346,3 +357,128 @@ def test_batch_inputs_are_checked() -> None:
         )
     with pytest.raises(ValueError, match="output_every must divide the 100 samples, got 3"):
         C.simulate_batch(OFFSETS, PATH, law, Z0, 1.0, 0.01, output_every=3)
+
+
+def test_importing_the_kernels_touches_no_file_and_no_setting(tmp_path: Path) -> None:
+    # A fresh interpreter imports the kernels package: numba's cache folder setting, the cache
+    # files and the digest stamp beside them stay as they were; prepare_cache did not run.
+    folder = prepare_cache()
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in Path(folder).glob("*"))
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import numba\n"
+        "default = numba.config.CACHE_DIR\n"
+        "import formtrack.sim.compiled.kernels\n"
+        "from formtrack.sim.compiled import cache\n"
+        "print(numba.config.CACHE_DIR == default, cache._prepared == [])\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run(
+        [sys.executable, str(probe)], capture_output=True, text=True, env=env, check=True
+    )
+    assert out.stdout.split() == ["True", "True"]
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in Path(folder).glob("*")) == before
+
+
+def test_the_cache_digest_covers_the_inlined_numpy_formulas() -> None:
+    names = {p.name for p in kernel_sources()}
+    assert {"chain.py", "slots.py", "laws.py", "estimators.py", "models.py", "sensing.py"} <= names
+    assert all(p.is_file() for p in kernel_sources())
+
+
+def test_the_thread_count_is_restored_after_a_run() -> None:
+    import numba
+
+    before = numba.get_num_threads()
+    res = C.simulate_batch(OFFSETS, PATH, make_law("gamma1", "exact"), Z0, 0.1, 0.01, threads=1)
+    assert res.metadata["threads"] == 1
+    assert numba.get_num_threads() == before
+
+
+def test_tuning_is_checked_and_its_defaults_are_documented() -> None:
+    with pytest.raises(ValueError, match=r"Tuning.block must be an integer >= 1, got 0"):
+        Tuning(block=0)
+    with pytest.raises(ValueError, match=r"Tuning.tile must be an integer >= 1, got 2.5"):
+        Tuning(tile=2.5)  # type: ignore[arg-type]
+    doc = Tuning.__doc__ or ""
+    assert all(f"{name} :" in doc or f"{name}," in doc for name in Tuning.__dataclass_fields__)
+
+
+def test_the_benchmarks_numpy_loops_compute_the_engines_numbers() -> None:
+    import importlib.util
+
+    where = Path(__file__).resolve().parent.parent / "benchmarks" / "numpy_reference.py"
+    spec = importlib.util.spec_from_file_location("numpy_reference", where)
+    assert spec is not None and spec.loader is not None
+    numpy_reference = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(numpy_reference)
+    assert numpy_reference.verify(PATH, np.array([-0.45, 0.15]), steps=60, dt=0.01) == []
+
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+positive = st.floats(1e-3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+def _kernel_rules() -> Any:
+    prepare_cache()
+    from numba import njit
+
+    from formtrack.sim.compiled.kernels import formulas as f
+
+    @njit
+    def per_element(a: Any, b: Any, c: Any, d: Any, p: float, q: float) -> Any:
+        out = np.empty((9, a.shape[0]))
+        for i in range(a.shape[0]):
+            out[0, i], out[1, i] = f.filter_update(a[i], b[i], p, q)
+            out[2, i] = f.round_to_grid(a[i], q)
+            out[3, i] = f.tracking_command(p, a[i] - b[i], c[i])
+            out[4, i], out[5, i] = f.linearizing_pair(c[i], d[i], a[i], b[i], q)
+            scale, over = f.wheel_limit_scale(a[i], b[i], q)
+            out[6, i], out[7, i] = scale, 1.0 if over else 0.0
+            out[8, i] = f.round_rim_speed(a[i], p, q)
+        return out
+
+    return per_element
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(finite, finite, finite, finite), min_size=1, max_size=20),
+    positive,
+    positive,
+)
+def test_the_kernels_run_the_numpy_modules_own_rules_bit_for_bit(
+    rows: list[tuple[float, float, float, float]], p: float, q: float
+) -> None:
+    from formtrack.estimators import filter_update
+    from formtrack.laws import tracking_command
+    from formtrack.models import linearizing_pair, round_rim_speed, wheel_limit_scale
+    from formtrack.sensing import round_to_grid
+
+    a, b, c, d = (np.array(col) for col in zip(*rows, strict=True))
+    got = _kernel_rules()(a, b, c, d, p, q)
+    scale, over = wheel_limit_scale(a, b, q)
+    want = np.stack([
+        *filter_update(a, b, p, q), round_to_grid(a, q), tracking_command(p, a - b, c),
+        *linearizing_pair(c, d, a, b, q), scale, over.astype(float), round_rim_speed(a, p, q),
+    ])  # fmt: skip
+    np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(finite, finite, positive)
+def test_the_wheel_limit_binds_exactly_above_the_limit(wr: float, wl: float, limit: float) -> None:
+    from formtrack.models import wheel_limit_scale
+
+    scale, over = wheel_limit_scale(np.array(wr), np.array(wl), limit)
+    peak = max(abs(wr), abs(wl))
+    assert bool(over) == (peak > limit)
+    if peak <= limit:
+        assert scale == 1.0  # exactly: the command is untouched
+    else:
+        assert scale == limit / peak and max(abs(wr * scale), abs(wl * scale)) <= limit * (
+            1 + 1e-15
+        )
+    infinite, _ = wheel_limit_scale(np.array(wr), np.array(wl), np.inf)
+    assert infinite == 1.0

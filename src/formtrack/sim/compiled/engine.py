@@ -10,9 +10,10 @@ laid out:
 * states live in ``(B, n)`` arrays per coordinate, updated in place, cache block by cache block
   over tiles of samples (temporal blocking), in parallel over members or over chunks of one
   long chain (a pipeline, or side by side; see :mod:`formtrack.sim.compiled.kernels`); many short
-  chains (up to :data:`MEMBERS_MAX_N` robots, at least :data:`MEMBERS_MIN_B` members, no
-  records) instead put the members in the vector lanes, states ``(n, B)``
-  (:mod:`formtrack.sim.compiled.lanes`);
+  chains (up to ``members_max_n`` robots, at least ``members_min_b`` members, no records)
+  instead put the members in the vector lanes, states ``(n, B)``
+  (:mod:`formtrack.sim.compiled.lanes`); the sizes of all of these are one :class:`Tuning`
+  value;
 * the metrics (e_tilde, delta_tilde, the steady-state amplitude, ...) are accumulated on the
   fly, so a run needs no stored trajectory; records are kept only when asked for, on the
   output grid (``output_every``).
@@ -21,15 +22,16 @@ Scope: ideal sensing or a quantising sensor, no noise, latency, dropped frames, 
 delay or avoidance (those stay with the reference engine), and the paper's open chain.
 
 The smallest inter-robot distance is checked at every sample, as the reference engine does,
-for fleets of up to :data:`BLOCK` robots (pair by pair up to :data:`PAIRS_MAX_N`, else with an
-exact O(n) hashed-grid search); for larger fleets every ``distance_every`` samples (default
-:data:`DEFAULT_DISTANCE_EVERY`) and at the last sample.
+for fleets of up to ``Tuning.block`` robots (pair by pair up to ``Tuning.pairs_max_n``, else
+with an exact O(n) hashed-grid search); for larger fleets every ``distance_every`` samples
+(default ``Tuning.sparse_distance_every``) and at the last sample.
 """
 
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -46,32 +48,9 @@ from formtrack.sim.compiled import lanes
 from formtrack.sim.compiled import slots as ks
 from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-exported: part of this API
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
+from formtrack.sim.compiled.cache import prepare_cache
+from formtrack.sim.compiled.tuning import DEFAULT_TUNING, Tuning
 from formtrack.sim.finite import check_batch
-
-#: Up to this many robots the distance check at every sample goes pair by pair.
-PAIRS_MAX_N = 16
-#: Samples between distance checks for larger fleets.
-DEFAULT_DISTANCE_EVERY = 1000
-#: Robots per cache block of the general tile and of the fused point-robot tile, and samples
-#: per tile of the chain pipeline (at most).
-BLOCK = 512
-POINT_BLOCK = 2048
-TILE = 32
-#: A chain this long or longer is split into chunks when the batch alone cannot use the threads.
-PIPELINE_MIN_N = 8 * BLOCK
-#: Pipeline tiles are short enough that a window holds PIPELINE_FILL x P of them (filling
-#: and draining the pipeline idles threads for P - 1 tiles), and at most TILE samples long.
-PIPELINE_FILL = 8
-#: Samples per tile, at most, when the chunks of a chain of ideal point robots run side by
-#: side (each recomputing the robots above it; see formtrack.sim.compiled.kernels.pipeline).
-GHOST_TILE = 256
-#: Upper bound of the per-window work buffers (bytes).
-WINDOW_BYTES = 48 * 2**20
-#: Chains of up to this many robots, in batches of at least MEMBERS_MIN_B members, run with
-#: the members in the vector lanes (about MEMBERS_UNIT_ROBOTS robots per work unit).
-MEMBERS_MAX_N = PAIRS_MAX_N
-MEMBERS_MIN_B = 8
-MEMBERS_UNIT_ROBOTS = 1024
 
 _LAW_CODES = {"gamma1": 0, "gamma2": 1, "none": 2}
 
@@ -87,11 +66,26 @@ def available() -> bool:
 
 
 def _kernels() -> Any:
+    """The kernels package, imported on first use, after numba's cache is made ready."""
     try:
+        prepare_cache()
         from formtrack.sim.compiled import kernels
     except ImportError as exc:
         raise FormtrackError(NUMBA_HINT) from exc
     return kernels
+
+
+@contextmanager
+def _numba_threads(count: int) -> Iterator[None]:
+    """numba's thread count set to ``count`` for one run, and restored after it."""
+    import numba
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(count)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 def late_row_index(steps: int, output_every: int, dt: float) -> int:
@@ -118,6 +112,8 @@ def simulate_batch(
     distance_every: int | None = None,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    *,
+    tuning: Tuning = DEFAULT_TUNING,
 ) -> BatchResult:
     """Run B variants of one chain with the compiled sampled-data engine.
 
@@ -138,9 +134,11 @@ def simulate_batch(
     record : keep states, commands, errors and deltas on the output grid
     per_robot : keep per-robot amplitude and RMS (default True: O(n) memory, for every n)
     distance_every : samples between distance checks (default: every sample up to
-        :data:`BLOCK` robots, else :data:`DEFAULT_DISTANCE_EVERY`); 0 turns them off
-    threads : numba threads (default: numba's, i.e. the cores)
+        ``tuning.block`` robots, else ``tuning.sparse_distance_every``); 0 turns them off
+    threads : numba threads for this run (default: numba's, i.e. the cores); numba's setting
+        is restored afterwards
     progress : called with the simulated time after each window
+    tuning : the work layout (cache blocks, tiles, pipeline, lanes; see :class:`Tuning`)
 
     Returns
     -------
@@ -171,21 +169,20 @@ def simulate_batch(
     per_robot = True if per_robot is None else per_robot
     dist_every = distance_every
     if dist_every is None:
-        dist_every = 1 if n <= BLOCK else DEFAULT_DISTANCE_EVERY
+        dist_every = 1 if n <= tuning.block else tuning.sparse_distance_every
     approx = law.approximate
 
-    previous_threads = numba.get_num_threads()
     most = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 (untyped config)
-    nthreads = previous_threads if threads is None else max(1, min(int(threads), most))
+    nthreads = numba.get_num_threads() if threads is None else max(1, min(int(threads), most))
     P = 1
-    if nthreads > B and n >= PIPELINE_MIN_N:
+    if nthreads > B and n >= tuning.pipeline_min_n:
         P = nthreads
     # Members in the vector lanes for many short chains; else robots.
-    members = P == 1 and not record and n <= MEMBERS_MAX_N and B >= MEMBERS_MIN_B
+    members = P == 1 and not record and n <= tuning.members_max_n and tuning.members_min_b <= B
     # Distances inside the kernel at every sample when a member is one cache block.
     pairs = 0
-    if P == 1 and n <= BLOCK and dist_every == 1:
-        pairs = 1 if n <= PAIRS_MAX_N else 2
+    if P == 1 and n <= tuning.block and dist_every == 1:
+        pairs = 1 if n <= tuning.pairs_max_n else 2
     sensor = bool(np.any(quant > 0))
     if sensor and not np.all(quant > 0):
         raise ValueError("quantization must be > 0 for every member or for none")
@@ -213,9 +210,9 @@ def simulate_batch(
     FL[ks.F_REC], FL[ks.F_PAIRS], FL[ks.F_PER_ROBOT] = record, pairs, per_robot
     FL[ks.F_FUSED] = fused
     if members:
-        block = max(8, MEMBERS_UNIT_ROBOTS // n // 8 * 8)
+        block = max(8, tuning.members_unit_robots // n // 8 * 8)
     else:
-        block = POINT_BLOCK if fused else BLOCK
+        block = tuning.point_block if fused else tuning.block
     pk = lanes.Packed(
         x0=x0,
         OFF=offsets_array(offsets, B, n),
@@ -229,20 +226,14 @@ def simulate_batch(
         dist_every=dist_every,
         pairs=pairs,
         block=block,
-        tile=TILE,
-        fill=PIPELINE_FILL,
-        ghost_tile=GHOST_TILE,
-        window_bytes=WINDOW_BYTES,
+        tuning=tuning,
     )
 
-    numba.set_num_threads(nthreads)
-    try:
+    with _numba_threads(nthreads):
         if members:
             out = lanes.run_member_lanes(kern, pk, per_robot, progress)
         else:
             out = lanes.run_robot_lanes(kern, pk, P, record, per_robot, progress)
-    finally:
-        numba.set_num_threads(previous_threads)
 
     t_rows = np.arange(0, steps + 1, oe).astype(np.float64) * dt
     t_f = float(t_rows[-1] - t_rows[0])
@@ -365,8 +356,10 @@ def simulate_scenarios(
     per_robot: bool | None = None,
     threads: int | None = None,
     progress: Callable[[float], None] | None = None,
+    tuning: Tuning = DEFAULT_TUNING,
 ) -> BatchResult:
-    """Run scenarios that share a :func:`batch_key` as one batch.
+    """Run scenarios that share a :func:`batch_key` as one batch (``tuning``: the work layout,
+    as :func:`simulate_batch`).
 
     Raises
     ------
@@ -402,6 +395,7 @@ def simulate_scenarios(
         per_robot=per_robot,
         threads=threads,
         progress=progress,
+        tuning=tuning,
     )
     check_batch(result, scenarios)  # NaN or inf states: one line naming time, robot, cause
     return result

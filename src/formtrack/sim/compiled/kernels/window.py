@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from formtrack.sim.compiled.kernels.formulas import filter_update
 from formtrack.sim.compiled.slots import (
     A_DFINAL,
     A_DINT,
@@ -67,10 +68,8 @@ def path_velocity(
             if k == 0 and init_meas:
                 EM[u, 0] = mx
                 EM[u, 1] = my
-            px = (mx - EM[u, 0]) / (tau + el)
-            py = (my - EM[u, 1]) / (tau + el)
-            EM[u, 0] = EM[u, 0] + el * px
-            EM[u, 1] = EM[u, 1] + el * py
+            EM[u, 0], px = filter_update(EM[u, 0], mx, el, tau)
+            EM[u, 1], py = filter_update(EM[u, 1], my, el, tau)
             VP[s - s0, 0] = px
             VP[s - s0, 1] = py
             if c == 0:
@@ -131,7 +130,7 @@ def finish_unit(
 def combine(
     E2P: Any, D2P: Any, SATP: Any, P: int, k0: int, steps: int, oe: int, dt: float, ACC: Any
 ) -> None:
-    """Fold a window's per-unit sums (chains split into ``P > 1`` chunks) into ``ACC (B, 9)``."""
+    """Fold a window's per-unit sums (chains split into ``P > 1`` chunks) into ``ACC (B, 8)``."""
     B = ACC.shape[0]
     W = E2P.shape[1]
     for b in prange(B):
