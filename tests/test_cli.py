@@ -187,8 +187,12 @@ def test_existing_folder_is_not_overwritten_without_force(
     assert "folder exists and is not empty; pass --force" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["precious.txt"]
     assert main(["run", str(scenario_file), "--out", str(out), "--no-figures", "--force"]) == 0
-    assert (out / "precious.txt").read_text() == "keep me"
-    assert (out / "trajectory.csv").exists()
+    # --force replaces the whole folder (issue 10, item 5): a run folder holds one run only
+    assert sorted(p.name for p in out.iterdir()) == [
+        "metrics.json",
+        "scenario.yaml",
+        "trajectory.csv",
+    ]
 
 
 def test_scenarios_lists_and_shows_presets(capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable
 from typing import NoReturn
 
@@ -50,12 +51,63 @@ def progress_bar(total: float, label: str) -> tuple[Callable[[float], None], Cal
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run the command ``args.func``; a :class:`FormtrackError` becomes one line and status 2."""
-    try:
-        return int(args.func(args))
-    except FormtrackError as exc:
-        print(f"formtrack: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("formtrack: interrupted", file=sys.stderr)
-        return 130
+    """Run the command ``args.func``; any failure a user can cause becomes ONE line on stderr.
+
+    * :class:`FormtrackError` -> ``formtrack: error: <message>``, status 2;
+    * any other ``OSError`` (a last resort; writers raise ``OutputError`` at the source) ->
+      ``formtrack: error: <path>: <reason>``, status 2;
+    * Ctrl-C -> ``formtrack: interrupted``, 130; SIGTERM/SIGHUP while a run folder was being
+      staged -> ``formtrack: terminated by SIGTERM``, 128 + the signal.
+
+    Newlines in messages (a file name may hold one) are escaped. Python warnings raised during
+    the command (numpy RuntimeWarnings and the like) are held back: dropped when the command
+    fails (the error says what went wrong), and summed up in one line after a command that
+    succeeds (``formtrack: warning: <first> (and N more)``). A bug (any other exception) still
+    gives its traceback, after the warnings.
+    """
+    from formtrack.files import Terminated, one_line
+    from formtrack.files.folders import release_held_folders
+
+    bug: BaseException | None = None
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            try:
+                status = int(args.func(args))
+            finally:
+                release_held_folders()
+        except FormtrackError as exc:
+            return _fail(one_line(str(exc)))
+        except OSError as exc:
+            return _fail(_os_line(exc))
+        except KeyboardInterrupt:
+            print("formtrack: interrupted", file=sys.stderr)
+            return 130
+        except Terminated as exc:
+            print(f"formtrack: {exc}", file=sys.stderr)
+            return 128 + exc.signum
+        except BaseException as exc:
+            bug = exc
+    if bug is not None:
+        for w in caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        raise bug
+    if caught:
+        first = caught[0]
+        more = f" (and {len(caught) - 1} more)" if len(caught) > 1 else ""
+        text = one_line(f"{first.category.__name__}: {first.message}")
+        print(f"formtrack: warning: {text}{more}", file=sys.stderr)
+    return status
+
+
+def _fail(line: str) -> int:
+    print(f"formtrack: error: {line}", file=sys.stderr)
+    return 2
+
+
+def _os_line(exc: OSError) -> str:
+    """``path: reason`` of an ``OSError`` nobody turned into an ``OutputError``."""
+    from formtrack.files import one_line
+
+    reason = one_line(exc.strerror or str(exc) or exc.__class__.__name__).lower()
+    names = [one_line(str(f)) for f in (exc.filename, exc.filename2) if f is not None]
+    return f"{' -> '.join(names)}: {reason}" if names else reason

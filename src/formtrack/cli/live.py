@@ -37,13 +37,14 @@ def _priority(text: str) -> int:
 
 
 def _new_folder(out: Path | None, name: str) -> Path:
+    """Create and claim a new or empty log folder until the process exits (a second live run,
+    or any other formtrack writer, into it is refused in one line naming this pid)."""
+    from formtrack.files import hold_folder
+
     if out is None:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         out = Path("runs") / f"live-{name}-{stamp}"
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise FormtrackError(
-            f"--out {out}: exists and is not an empty folder; a live log is never overwritten"
-        )
+    hold_folder(out, refusal="exists and is not an empty folder; a live log is never overwritten")
     return out
 
 

@@ -87,7 +87,12 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
     if args.show:
         load_scenario(args.show)  # validates, and names close presets on a typo
-        print(preset_path(args.show).read_text(encoding="utf-8"), end="")
+        if Path(args.show).is_file():  # a scenario file: its YAML as written
+            from formtrack.files import read_user_text
+
+            print(read_user_text(Path(args.show), ""), end="")
+        else:
+            print(preset_path(args.show).read_text(encoding="utf-8"), end="")
         return 0
     items = preset_descriptions()
     width = max(len(k) for k in items)
@@ -113,7 +118,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from formtrack.workflows.runs import check_output_folder
 
     check_output_folder(args.out, args.force)
-    report = reproduce(args.out, progress=not args.quiet)
+    report = reproduce(args.out, progress=not args.quiet, force=args.force)
     if not args.quiet:
         print(f"wrote {report}")
     return 0

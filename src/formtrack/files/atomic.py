@@ -14,38 +14,49 @@ from formtrack.errors import OutputError
 
 def os_error_line(path: Path | str, exc: OSError) -> str:
     """``path: reason`` on one line (``strerror`` when the OS gave one, never a traceback)."""
-    reason = exc.strerror or exc.__class__.__name__
-    return f"{_one_line(str(path))}: {_one_line(reason).lower()}"
+    return f"{_one_line(str(path))}: {_reason(exc)}"
 
 
 def _one_line(text: str) -> str:
     return text.replace("\r", "\\r").replace("\n", "\\n")
 
 
-def check_writable(target: Path, *, what: str = "output") -> None:
+def check_writable(target: Path, *, what: str = "output", kind: str = "any") -> None:
     """Refuse, before any work, a ``target`` that formtrack could not create or replace.
 
     ``target`` is a file or folder to be written. Its nearest existing ancestor must be a
-    folder that this process may write into; an existing ``target`` must be replaceable.
+    folder that this process may write into (tried for real: ``access`` says yes to root on a
+    read-only mount). ``kind`` says what ``target`` will be: ``"file"`` refuses an existing
+    folder; ``"folder"`` refuses an existing file and checks the folder's parent (where a new
+    folder is swapped in); ``"any"`` checks inside an existing folder.
     Raises :class:`~formtrack.errors.OutputError` naming the path and the reason.
     """
     target = Path(target)
-    probe = target if target.exists() else target.parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if probe != target and not probe.is_dir():
-        raise OutputError(f"{what} {_one_line(str(target))}: {probe} is not a folder")
-    folder = probe if probe.is_dir() and probe != target else probe.parent
-    if probe == target and target.is_dir():
+    shown = _one_line(str(target))
+    if kind == "file" and target.is_dir():
+        raise OutputError(f"{what} {shown}: is a folder, not a file")
+    if kind == "folder" and target.exists() and not target.is_dir():
+        raise OutputError(f"{what} {shown}: exists and is not a folder")
+    if kind == "any" and target.is_dir():
         folder = target
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"{what} {_one_line(str(target))}: {folder} is not writable")
-    try:  # access() says yes for root on a read-only mount: try for real
+    else:
+        folder = Path(os.path.abspath(target)).parent
+        while not folder.exists() and folder != folder.parent:
+            folder = folder.parent
+        if not folder.is_dir():
+            raise OutputError(f"{what} {shown}: {_one_line(str(folder))} is not a folder")
+    try:  # the real test: create and remove a file
         fd, name = tempfile.mkstemp(prefix=".formtrack-probe-", dir=folder)
     except OSError as exc:
-        raise OutputError(f"{what} {os_error_line(folder, exc)}") from None
+        raise OutputError(
+            f"{what} {shown}: {_one_line(str(folder))} is not writable ({_reason(exc)})"
+        ) from None
     os.close(fd)
     os.unlink(name)
+
+
+def _reason(exc: OSError) -> str:
+    return _one_line(exc.strerror or exc.__class__.__name__).lower()
 
 
 @contextmanager

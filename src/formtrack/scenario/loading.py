@@ -7,7 +7,6 @@ from collections.abc import Mapping
 from pathlib import Path as FilePath
 from typing import Any
 
-import yaml
 from pydantic import ValidationError
 
 from formtrack.errors import ScenarioError
@@ -84,53 +83,26 @@ def load_preset(name: str) -> Scenario:
     return parse_scenario(read_yaml(preset_path(name), name), name)
 
 
-def read_yaml(path: FilePath, label: str) -> Any:
-    """Read a YAML file safely (no tags, no duplicate keys) with one-line errors."""
+def read_yaml(path: FilePath, label: str, what: str = "scenario file") -> Any:
+    """Read a user's YAML file with one-line errors (see :mod:`formtrack.files.yaml12`):
+    YAML 1.2 numbers, no tags, no duplicate or non-scalar keys, bounded nesting; a regular
+    file of at most :data:`~formtrack.files.MAX_USER_FILE_BYTES` (no FIFO, no ``/dev/zero``)."""
+    from formtrack.files import one_line, read_user_text
+    from formtrack.files.yaml12 import load_yaml
     from formtrack.scenario.presets import preset_names
 
+    shown = one_line(label)
     if not path.exists():
         hint = ""
         close = difflib.get_close_matches(label, preset_names(), n=1)
         if close:
             hint = f"; did you mean the preset '{close[0]}'?"
         raise ScenarioError(
-            f"no scenario file or preset named '{label}'{hint} (formtrack scenarios lists presets)"
+            f"no scenario file or preset named '{shown}'{hint} (formtrack scenarios lists presets)"
         )
     if path.is_dir():
-        raise ScenarioError(f"{label}: is a directory, not a scenario file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{label}: is not UTF-8 text") from None
-    except OSError as exc:
-        raise ScenarioError(f"{label}: cannot be read ({exc.strerror})") from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"{label}: invalid YAML{where}: {exc.problem}") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{label}: invalid YAML: {exc}") from None
-
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate keys (PyYAML silently keeps the last one)."""
-
-
-def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+        raise ScenarioError(f"{shown}: is a directory, not a {what}")
+    return load_yaml(read_user_text(path, "", error=ScenarioError), label)
 
 
 class _CalibrationFile(_Spec):
@@ -147,11 +119,11 @@ def load_calibration(source: str | FilePath) -> CalibrationSpec:
         One line naming the file, the field, the rule and the bad value.
     """
     path = FilePath(source)
-    if not path.is_file():
+    if not path.exists():
         raise ScenarioError(
             f"calibration file '{source}' not found (formtrack calibrate makes one)"
         )
-    data = read_yaml(path, str(source))
+    data = read_yaml(path, str(source), "calibration file")
     if not isinstance(data, Mapping):
         raise ScenarioError(
             f"{source}: a calibration file must be a mapping with keys image_points, "

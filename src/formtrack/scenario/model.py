@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import yaml
 
 from formtrack._types import FloatArray
 from formtrack.formation import Formation
@@ -135,4 +134,6 @@ class Scenario(_Spec):
 
     def to_yaml(self) -> str:
         """The fully resolved scenario as YAML; loading it gives the same scenario."""
-        return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
+        from formtrack.files.yaml12 import dump_yaml
+
+        return dump_yaml(self.to_dict(), sort_keys=False, default_flow_style=None)

@@ -6,7 +6,8 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import check_writable, os_error_line
 from formtrack.plotting.animation import animate
 from formtrack.scenario import load_scenario
 from formtrack.workflows.records import SCENARIO_FILE, TRAJECTORY_FILE, read_trajectory_csv
@@ -21,7 +22,14 @@ def animate_run(
     trail: float = 8.0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Animate the run in ``folder`` (a ``formtrack run`` or live-run folder)."""
+    """Animate the run in ``folder`` (a ``formtrack run`` or live-run folder).
+
+    The output (default ``folder/animation.gif``) is checked before any work (an existing
+    folder, a read-only place, a parent that is a file are one-line errors) and written under
+    a temporary name renamed into place, so a failure leaves no partial file.
+    """
+    target = out or folder / "animation.gif"
+    check_writable(target, what="--out" if out is not None else "output", kind="file")
     if not (folder / TRAJECTORY_FILE).is_file():
         raise FormtrackError(f"{folder}: not a run folder (no {TRAJECTORY_FILE})")
     traj = read_trajectory_csv(folder / TRAJECTORY_FILE)
@@ -31,12 +39,11 @@ def animate_run(
         parents = scenario.build_formation().parents
         meta = {"scenario": scenario.name, "law": scenario.build_law().label}
         traj = replace(traj, metadata={**traj.metadata, **meta})
-    return animate(
-        traj,
-        out or folder / "animation.gif",
-        parents=parents,
-        fps=fps,
-        speed=speed,
-        trail=trail,
-        progress=progress,
-    )
+    try:
+        return animate(
+            traj, target, parents=parents, fps=fps, speed=speed, trail=trail, progress=progress
+        )
+    except OutputError:
+        raise
+    except OSError as exc:  # a full disk or a vanished folder while the frames are written
+        raise OutputError(os_error_line(target, exc)) from None

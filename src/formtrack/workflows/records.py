@@ -20,6 +20,7 @@ import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError
+from formtrack.files import atomic_output, atomic_write_text
 
 TRAJECTORY_FILE = "trajectory.csv"
 METRICS_FILE = "metrics.json"
@@ -62,9 +63,11 @@ def trajectory_table(traj: Trajectory) -> tuple[list[str], FloatArray]:
 
 
 def write_trajectory_csv(traj: Trajectory, path: Path) -> None:
-    """Write ``trajectory.csv`` (see the module docstring for the columns)."""
+    """Write ``trajectory.csv`` (see the module docstring for the columns), atomically: a full
+    disk or a signal leaves the old file or none, never a partial one (``OutputError``)."""
     cols, table = trajectory_table(traj)
-    np.savetxt(path, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+    with atomic_output(path) as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
 
 
 def read_trajectory_csv(path: Path) -> Trajectory:
@@ -128,5 +131,6 @@ def _clean(obj: Any) -> Any:
 
 
 def write_json(data: Mapping[str, Any], path: Path) -> None:
-    """Write ``data`` as indented JSON; non-finite numbers become null (JSON has no NaN)."""
-    path.write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
+    """Write ``data`` as indented JSON, atomically; non-finite numbers become null (JSON has
+    no NaN)."""
+    atomic_write_text(path, json.dumps(_clean(data), indent=2) + "\n")

@@ -8,14 +8,14 @@ explaining what the paper leaves ambiguous or gets wrong and what formtrack does
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from formtrack.analysis import prediction_table, simulated_quantities
+from formtrack.files import atomic_write_text, claim_folder
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.scenario import Scenario, load_preset
 from formtrack.sim import simulate, simulate_exact
@@ -92,67 +92,69 @@ def _engine_agreement() -> float:
     return float(np.max(np.abs(a.outputs - b.outputs)))
 
 
-def reproduce(folder: Path, progress: bool = True) -> Path:
-    """Write the reproduction into ``folder`` and return the path of ``report.md``."""
+def reproduce(folder: Path, progress: bool = True, *, force: bool = True) -> Path:
+    """Write the reproduction into ``folder`` and return the path of ``report.md``.
+
+    ``folder`` is claimed for the whole run (:func:`formtrack.files.claim_folder`): written in
+    a hidden sibling and swapped in at the end; a non-empty ``folder`` is replaced as a whole
+    if ``force`` (the CLI refuses one without ``--force`` before calling this).
+    """
     from tqdm import tqdm
 
     from formtrack.plotting.figures import figure_paper, save_figure
 
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     steps = tqdm(
         total=len(FIGURES) + 2, desc="reproduce", disable=None if progress else True, leave=False
     )
     try:
-        fig_metrics: dict[str, Metrics] = {}
-        cases = []
-        for key, (preset, title) in FIGURES.items():
-            scenario = load_preset(preset)
-            traj = simulate(scenario)
-            fig_metrics[key] = compute_metrics(traj)
-            cases.append(
-                (key, scenario, fig_metrics[key].to_dict() | simulated_quantities(traj, scenario))
-            )
-            save_figure(figure_paper(traj, title=title), staging / key)
-            steps.update()
-        cells = table1()
-        steps.update()
-        agreement = _engine_agreement()
-        steps.update()
-        results = [run_experiment(i) for i in EXPERIMENTS]
-        write_experiment_figures(results, staging)
-        steps.update()
-        write_json(
-            {
-                f"{c.law}-tau{c.tau:g}": {
-                    "zero": c.zero.to_dict(),
-                    "measured": c.measured.to_dict(),
-                    "paper": {"e_tilde": c.paper[0], "delta_tilde": c.paper[1]},
-                }
-                for c in cells
-            },
-            staging / "table1.json",
-        )
-        theory = (
-            "## Theory beside simulation\n\n"
-            "Predictions of `formtrack.analysis` (closed-form spectrum, frequency response, bound"
-            " (27); see docs/analysis.md) beside what the simulations above measured.\n\n"
-            + prediction_table(cases)
-        )
-        report = "\n".join(
-            [_report(cells, fig_metrics, agreement), theory, experiments_report(results)]
-        )
-        (staging / "report.md").write_text(report, encoding="utf-8")
-        folder.mkdir(parents=True, exist_ok=True)
-        for item in staging.iterdir():
-            target = folder / item.name
-            if target.exists():
-                target.unlink()
-            item.rename(target)
+        with claim_folder(folder, force) as staging:
+            _write_reproduction(staging, steps, figure_paper, save_figure)
     finally:
         steps.close()
-        shutil.rmtree(staging, ignore_errors=True)
     return folder / "report.md"
+
+
+def _write_reproduction(staging: Path, steps: Any, figure_paper: Any, save_figure: Any) -> None:
+    """Simulate every case and write the figures, table1.json and report.md into ``staging``."""
+    fig_metrics: dict[str, Metrics] = {}
+    cases = []
+    for key, (preset, title) in FIGURES.items():
+        scenario = load_preset(preset)
+        traj = simulate(scenario)
+        fig_metrics[key] = compute_metrics(traj)
+        cases.append(
+            (key, scenario, fig_metrics[key].to_dict() | simulated_quantities(traj, scenario))
+        )
+        save_figure(figure_paper(traj, title=title), staging / key)
+        steps.update()
+    cells = table1()
+    steps.update()
+    agreement = _engine_agreement()
+    steps.update()
+    results = [run_experiment(i) for i in EXPERIMENTS]
+    write_experiment_figures(results, staging)
+    steps.update()
+    write_json(
+        {
+            f"{c.law}-tau{c.tau:g}": {
+                "zero": c.zero.to_dict(),
+                "measured": c.measured.to_dict(),
+                "paper": {"e_tilde": c.paper[0], "delta_tilde": c.paper[1]},
+            }
+            for c in cells
+        },
+        staging / "table1.json",
+    )
+    theory = (
+        "## Theory beside simulation\n\n"
+        "Predictions of `formtrack.analysis` (closed-form spectrum, frequency response, bound"
+        " (27); see docs/analysis.md) beside what the simulations above measured.\n\n"
+        + prediction_table(cases)
+    )
+    report = "\n".join(
+        [_report(cells, fig_metrics, agreement), theory, experiments_report(results)]
+    )
+    atomic_write_text(staging / "report.md", report)
 
 
 def _fmt(x: float | None) -> str:

@@ -1,15 +1,16 @@
 """A run on disk: a scenario in, a folder with the trajectory, metrics, scenario and figures out.
 
-The folder is assembled in a hidden sibling and moved into place only when everything is
-written, so a failed or interrupted run leaves no half-written output, and an existing folder
-is never touched unless ``force`` is set.
+The folder is claimed before the simulation (:func:`formtrack.files.claim_folder`: a lock for
+the whole run, so a second writer is refused in one line), assembled in a hidden sibling and
+swapped into place only when everything is written, so a failed or interrupted run (also by
+SIGTERM) leaves no half-written output, and a run folder always holds exactly one run. An
+existing non-empty folder is never touched unless ``force`` is set, and then it is replaced
+as a whole.
 """
 
 from __future__ import annotations
 
 import re
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -17,7 +18,9 @@ from datetime import datetime
 from pathlib import Path
 
 from formtrack._types import Trajectory
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import atomic_write_text, check_writable, claim_folder
+from formtrack.files.folders import lock_path
 from formtrack.metrics import Metrics, compute_metrics
 from formtrack.scenario import Scenario
 from formtrack.sim import choose_engine, simulate
@@ -51,19 +54,26 @@ def default_folder(scenario: Scenario, root: Path = Path("runs")) -> Path:
     label = re.sub(r"[^A-Za-z0-9._-]+", "-", scenario.name or "run").strip("-.") or "run"
     base = root / f"{label[:80]}-{stamp}"
     folder, k = base, 2
-    while folder.exists():
+    while folder.exists() or lock_path(folder).exists():
         folder, k = Path(f"{base}-{k}"), k + 1
     return folder
 
 
 def check_output_folder(folder: Path, force: bool) -> None:
-    """Refuse a folder that exists and holds anything, unless ``force``."""
+    """Refuse, before any work, an output folder formtrack could not claim: one that exists and
+    is not a folder, holds anything (unless ``force``), or whose parent cannot be written.
+
+    :func:`formtrack.files.claim_folder` checks the same again under its lock.
+    """
+    shown = str(folder).replace("\r", "\\r").replace("\n", "\\n")
     if folder.exists() and not folder.is_dir():
-        raise FormtrackError(f"--out {folder}: exists and is not a folder")
+        raise OutputError(f"--out {shown}: exists and is not a folder")
     if folder.is_dir() and any(folder.iterdir()) and not force:
-        raise FormtrackError(
-            f"--out {folder}: folder exists and is not empty; pass --force to replace its run files"
+        raise OutputError(
+            f"--out {shown}: folder exists and is not empty; pass --force to replace the "
+            "whole folder"
         )
+    check_writable(folder, what="--out", kind="folder")
 
 
 #: Most robot-rows (output rows x robots) a run folder's ``trajectory.csv`` may hold: about
@@ -99,19 +109,16 @@ def run_scenario(
     scenario : a validated scenario
     folder : where to write; default :func:`default_folder`
     figures : also write ``figures/`` (workspace, errors, summary PNGs)
-    force : replace the run files of a non-empty existing folder
+    force : replace a non-empty existing folder (the whole folder)
     progress : callback with the simulated time, for a progress bar
     """
-    folder = default_folder(scenario) if folder is None else folder
-    check_output_folder(folder, force)
     check_record_size(scenario)
-    start = time.perf_counter()
-    traj = simulate(scenario, progress)
-    wall = time.perf_counter() - start
-    metrics = compute_metrics(traj)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    folder = default_folder(scenario) if folder is None else folder
+    with claim_folder(folder, force) as staging:
+        start = time.perf_counter()
+        traj = simulate(scenario, progress)
+        wall = time.perf_counter() - start
+        metrics = compute_metrics(traj)
         write_trajectory_csv(traj, staging / TRAJECTORY_FILE)
         info = {
             **metrics.to_dict(),
@@ -122,30 +129,12 @@ def run_scenario(
             "wall_time_s": wall,
         }
         write_json(info, staging / METRICS_FILE)
-        (staging / SCENARIO_FILE).write_text(scenario.to_yaml(), encoding="utf-8")
+        atomic_write_text(staging / SCENARIO_FILE, scenario.to_yaml())
         if figures:
             from formtrack.plotting.figures import save_run_figures
 
             save_run_figures(traj, staging / FIGURES_DIR)
-        _move_into_place(staging, folder)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return RunResult(folder, scenario, traj, metrics, wall)
-
-
-def _move_into_place(staging: Path, folder: Path) -> None:
-    if not folder.exists() or (folder.is_dir() and not any(folder.iterdir())):
-        if folder.exists():
-            folder.rmdir()
-        staging.rename(folder)
-        return
-    for item in staging.iterdir():
-        target = folder / item.name
-        if target.is_dir():
-            shutil.rmtree(target)
-        elif target.exists():
-            target.unlink()
-        item.rename(target)
 
 
 @dataclass(frozen=True)
@@ -219,13 +208,10 @@ def run_metrics(
     For very large fleets: with the compiled engine nothing of size (time x robots) is stored.
     """
     folder = default_folder(scenario) if folder is None else folder
-    check_output_folder(folder, force)
-    start = time.perf_counter()
-    metrics, engine = scenario_metrics(scenario, progress)
-    wall = time.perf_counter() - start
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    with claim_folder(folder, force) as staging:
+        start = time.perf_counter()
+        metrics, engine = scenario_metrics(scenario, progress)
+        wall = time.perf_counter() - start
         info = {
             **metrics.to_dict(),
             "scenario": scenario.name,
@@ -234,7 +220,4 @@ def run_metrics(
             "wall_time_s": wall,
         }
         write_json(info, staging / METRICS_FILE)
-        _move_into_place(staging, folder)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return MetricsResult(folder, scenario, metrics, engine, wall)

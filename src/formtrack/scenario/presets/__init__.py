@@ -6,8 +6,6 @@ from functools import cache
 from importlib import resources
 from pathlib import Path
 
-import yaml
-
 
 def preset_path(name: str) -> Path:
     """Path of the YAML file of preset ``name``."""
@@ -23,8 +21,10 @@ def preset_names() -> tuple[str, ...]:
 
 def preset_descriptions() -> dict[str, str]:
     """Each preset's ``description`` line."""
+    from formtrack.files.yaml12 import load_yaml
+
     out = {}
     for name in preset_names():
-        data = yaml.safe_load(preset_path(name).read_text(encoding="utf-8"))
+        data = load_yaml(preset_path(name).read_text(encoding="utf-8"), name)
         out[name] = str(data.get("description", ""))
     return out
