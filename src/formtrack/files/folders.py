@@ -139,9 +139,15 @@ def _check_existing(folder: Path, shown: str, what: str, force: bool, refusal: s
             raise OutputError(f"{what} {os_error_line(shown, exc)}") from None
         if not empty and not force:
             raise OutputError(f"{what} {shown}: {refusal}")
+        if empty:
+            return
         cwd = Path.cwd()
-        if not empty and (cwd == folder or folder in cwd.parents):
+        if cwd == folder or folder in cwd.parents:
             raise OutputError(f"{what} {shown}: holds the current folder; --force would replace it")
+        if os.path.ismount(folder):
+            raise OutputError(f"{what} {shown}: is a mount point and cannot be replaced")
+        # The old run is deleted after the swap: its folder must be writable (not immutable).
+        check_writable(folder, what=what, kind="any")
 
 
 def _user_path(filename: object, stage: Path, shown: str) -> str:
