@@ -208,7 +208,7 @@ def test_force_never_replaces_the_current_folder(
 ) -> None:
     (tmp_path / "keep.txt").write_text("mine")
     monkeypatch.chdir(tmp_path)
-    here = "holds the current folder; --force would replace it"
+    here = "holds the current folder; it cannot be replaced"
     with pytest.raises(OutputError, match=here), claim_folder(Path("."), force=True):
         pass
     with pytest.raises(OutputError, match=here), claim_folder(tmp_path, force=True):

@@ -99,8 +99,12 @@ def _lock(folder: Path, shown: str, what: str) -> int:
         except FileNotFoundError:
             same = False
         if same:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError as exc:  # a full disk: the pid is only for messages, but say so
+                _unlock(folder, fd)
+                raise OutputError(f"{what} {os_error_line(shown, exc)}") from None
             return fd
         os.close(fd)
     raise OutputError(f"{what} {shown}: could not be locked (its lock file keeps changing)")
@@ -132,22 +136,23 @@ def _sibling(folder: Path, kind: str) -> Path:
 def _check_existing(folder: Path, shown: str, what: str, force: bool, refusal: str) -> None:
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
         raise OutputError(f"{what} {shown}: exists and is not a folder")
-    if folder.is_dir():
-        try:
-            empty = not any(folder.iterdir())
-        except OSError as exc:
-            raise OutputError(f"{what} {os_error_line(shown, exc)}") from None
-        if not empty and not force:
-            raise OutputError(f"{what} {shown}: {refusal}")
-        if empty:
-            return
-        cwd = Path.cwd()
-        if cwd == folder or folder in cwd.parents:
-            raise OutputError(f"{what} {shown}: holds the current folder; --force would replace it")
-        if os.path.ismount(folder):
-            raise OutputError(f"{what} {shown}: is a mount point and cannot be replaced")
-        # The old run is deleted after the swap: its folder must be writable (not immutable).
-        check_writable(folder, what=what, kind="any")
+    if not folder.is_dir():
+        return
+    cwd = Path.cwd()
+    if cwd == folder or folder in cwd.parents:
+        raise OutputError(f"{what} {shown}: holds the current folder; it cannot be replaced")
+    if os.path.ismount(folder):
+        raise OutputError(f"{what} {shown}: is a mount point and cannot be replaced")
+    try:
+        empty = not any(folder.iterdir())
+    except OSError as exc:
+        raise OutputError(f"{what} {os_error_line(shown, exc)}") from None
+    if empty:
+        return
+    if not force:
+        raise OutputError(f"{what} {shown}: {refusal}")
+    # The old run is deleted after the swap: its folder must be writable (not immutable).
+    check_writable(folder, what=what, kind="any")
 
 
 def _user_path(filename: object, stage: Path, shown: str) -> str:
