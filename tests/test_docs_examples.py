@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
+from formtrack.files.yaml12 import load_yaml
 from formtrack.scenario import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,11 +29,11 @@ def test_the_docs_have_scenario_examples() -> None:
 
 @pytest.mark.parametrize("block", BLOCKS)
 def test_a_scenario_example_in_the_docs_is_valid(block: str) -> None:
-    data = yaml.safe_load(block)
+    data = load_yaml(block, "docs")  # the reader formtrack uses (YAML 1.2 numbers)
     assert isinstance(data, dict)
     if not {"robots", "path"} <= data.keys():  # a fragment: the sections it shows
-        base: dict[str, Any] = yaml.safe_load(
-            files("formtrack.scenario.presets").joinpath(f"{BASE}.yaml").read_text()
+        base: dict[str, Any] = load_yaml(
+            files("formtrack.scenario.presets").joinpath(f"{BASE}.yaml").read_text(), BASE
         )
         data = {**base, **data}
     parse_scenario(data)

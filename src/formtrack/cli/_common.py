@@ -27,7 +27,8 @@ class Parser(argparse.ArgumentParser):
     """argparse with one-line errors."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        line = message.replace("\r", "\\r").replace("\n", "\\n")  # an argument may hold one
+        self.exit(2, f"{self.prog}: error: {line} (see {self.prog} --help)\n")
 
 
 def progress_bar(total: float, label: str) -> tuple[Callable[[float], None], Callable[[], None]]:
