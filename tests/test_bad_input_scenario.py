@@ -320,9 +320,18 @@ def scenarios(draw: st.DrawFn) -> dict[str, object]:
     }
     if approximate:
         control["tau"] = draw(st.floats(min_value=1e-3, max_value=2.0))
+    if draw(st.booleans()):
+        robots: dict[str, object] = {"model": "point", "initial": [draw(point) for _ in range(n)]}
+    else:
+        heading = st.floats(min_value=-3.1, max_value=3.1)
+        robots = {
+            "model": "unicycle",
+            "initial": [[*draw(point), draw(heading)] for _ in range(n)],
+            "offset_distance": draw(st.floats(min_value=0.05, max_value=0.5)),
+        }
     return {
         "name": draw(st.sampled_from(["p", "1e9", "0o7", "yes", "a b", ".5"])),
-        "robots": {"model": "point", "initial": [draw(point) for _ in range(n)]},
+        "robots": robots,
         "formation": {"offsets": [draw(point) for _ in range(n - 1)]},
         "path": paths[path],
         "control": control,

@@ -317,6 +317,15 @@ def test_folders_that_cannot_be_run_folders(
         pass
 
 
+def test_a_symbolic_link_is_not_replaced(tmp_path: Path) -> None:
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    link = "is a symbolic link; give the folder it points to"
+    with pytest.raises(OutputError, match=link), claim_folder(tmp_path / "link", force=True):
+        pass
+    assert (tmp_path / "link").is_symlink()
+
+
 def test_a_failing_body_leaves_nothing(tmp_path: Path) -> None:
     out = tmp_path / "X"
     with pytest.raises(FormtrackError, match="simulated failure"), claim_folder(out) as staging:

@@ -134,7 +134,9 @@ def _sibling(folder: Path, kind: str) -> Path:
 
 
 def _check_existing(folder: Path, shown: str, what: str, force: bool, refusal: str) -> None:
-    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+    if folder.is_symlink():  # replacing it would replace the link, not the folder it names
+        raise OutputError(f"{what} {shown}: is a symbolic link; give the folder it points to")
+    if folder.exists() and not folder.is_dir():
         raise OutputError(f"{what} {shown}: exists and is not a folder")
     if not folder.is_dir():
         return
