@@ -179,6 +179,24 @@ def test_live_refuses_a_read_only_out_before_starting(
     assert err.count("\n") == 1 and "is not writable (read-only file system)" in err
 
 
+@pytest.mark.parametrize("flags", [[], ["--force"], ["--metrics-only"]])
+def test_an_immutable_empty_out_fails_before_the_work(
+    immutable: Path,
+    scenario_file: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    flags: list[str],
+) -> None:
+    monkeypatch.setattr("formtrack.workflows.runs.simulate", _never)
+    monkeypatch.setattr("formtrack.workflows.runs.scenario_metrics", _never)
+    assert main(["run", str(scenario_file), "--out", str(immutable), *flags]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err
+        == f"formtrack: error: --out {immutable}: {immutable} is not writable (operation not permitted)\n"
+    )
+
+
 def test_force_over_a_read_only_run_folder(
     tmp_path: Path, scenario_file: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -149,11 +149,9 @@ def _check_existing(folder: Path, shown: str, what: str, force: bool, refusal: s
         empty = not any(folder.iterdir())
     except OSError as exc:
         raise OutputError(f"{what} {os_error_line(shown, exc)}") from None
-    if empty:
-        return
-    if not force:
+    if not empty and not force:
         raise OutputError(f"{what} {shown}: {refusal}")
-    # The old run is deleted after the swap: its folder must be writable (not immutable).
+    # The old folder is removed at the swap: it must be writable (not immutable, say).
     check_writable(folder, what=what, kind="any")
 
 
