@@ -218,12 +218,17 @@ def test_force_never_replaces_the_current_folder(
 
 def test_leftovers_of_a_killed_run_are_removed(tmp_path: Path, short: Path) -> None:
     out = tmp_path / "X"
-    for leftover in (".X.staging-dead", ".X.old-dead"):
+    (tmp_path / ".X.old-thing.staging-deadbeef").mkdir()  # another folder's: kept
+    for leftover in (".X.staging-deadbeef", ".X.old-0123abcd"):
         (tmp_path / leftover).mkdir()
         (tmp_path / leftover / "trajectory.csv").write_text("t\n")
     (tmp_path / ".X.lock").write_text("999999\n")  # a stale lock file: nobody holds it
     assert _run("run", str(short), "--out", str(out), "--no-figures", "--quiet").returncode == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["X", "short.yaml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".X.old-thing.staging-deadbeef",
+        "X",
+        "short.yaml",
+    ]
 
 
 @pytest.mark.parametrize(

@@ -26,6 +26,7 @@ import contextlib
 import errno
 import fcntl
 import os
+import re
 import secrets
 import shutil
 from collections.abc import Iterator
@@ -123,9 +124,9 @@ def _remove_leftovers(folder: Path) -> None:
         siblings = list(folder.parent.iterdir())
     except OSError:
         return
+    ours = re.compile(rf"{re.escape(prefix)}(?:{_STAGING}|{_OLD})-[0-9a-f]{{8}}")
     for p in siblings:
-        rest = p.name[len(prefix) :]
-        if p.name.startswith(prefix) and rest.split("-", 1)[0] in (_STAGING, _OLD):
+        if ours.fullmatch(p.name) and p.is_dir() and not p.is_symlink():
             shutil.rmtree(p, ignore_errors=True)
 
 
