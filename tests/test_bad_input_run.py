@@ -23,6 +23,7 @@ import pytest
 from formtrack.errors import OutputError
 from formtrack.files import claim_folder, folder_in_use
 from formtrack.files.folders import lock_path
+from formtrack.files.signals import Terminated, signals_as_exceptions
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 ENV = {**os.environ, "PYTHONPATH": SRC, "MPLBACKEND": "Agg"}
@@ -299,3 +300,21 @@ def test_a_signal_leaves_no_staging_and_the_old_run(
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["slow.yaml", *(["X"] if existing else [])]
     )
+
+
+class _SignalsInItsFinalizer:
+    """An object whose ``__del__`` receives SIGTERM (Python drops exceptions raised there)."""
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        total = 0
+        for i in range(10_000):  # the handler runs in here
+            total += i
+
+
+def test_a_signal_inside_a_finalizer_is_not_lost() -> None:
+    with pytest.raises(Terminated, match="terminated by SIGTERM"), signals_as_exceptions():
+        _SignalsInItsFinalizer()
+        for _ in range(10**9):  # raised again, out here, long before this ends
+            pass
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
