@@ -231,11 +231,12 @@ def test_a_manifest_whose_chunk_table_is_not_a_table_is_refused(tmp_path: Path) 
 def test_a_combination_invalid_only_with_another_stops_with_the_chunks_before_kept(
     tmp_path: Path,
 ) -> None:
-    # Each value is valid alone; t_final = 2 with dt = 5 is not, and it is the last variant.
-    params = [parse_param("simulation.t_final=10,2"), parse_param("simulation.dt=0.01,5")]
+    # Each value is valid alone (dt = 1 s is inside the stability limit 2 / k); t_final = 0.5
+    # with dt = 1 is not, and it is the last variant.
+    params = [parse_param("simulation.t_final=10,0.5"), parse_param("simulation.dt=0.01,1")]
     out = tmp_path / "s"
     with pytest.raises(
-        ScenarioError, match=r"^--param simulation.t_final=2, simulation.dt=5: simulation.dt "
+        ScenarioError, match=r"^--param simulation.t_final=0.5, simulation.dt=1: simulation.dt "
     ):
         run_sweep(scenario(), params, out, workers=1, chunk_size=1, plot=False)
     manifest = json.loads((out / MANIFEST_FILE).read_text())

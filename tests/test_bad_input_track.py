@@ -204,8 +204,8 @@ def test_without_out_an_existing_poses_csv_is_kept_unless_force(
 
 
 OUTS: list[tuple[Callable[[Path], Path], str]] = [
-    (lambda d: (d / "f").write_text("x") and d / "f", "--out f: exists and is not an empty folder"),
-    (lambda d: (d / "f").write_text("x") and d / "f" / "o", "f/o/poses.csv: f is not a folder"),
+    (lambda d: (d / "f").write_text("x") and d / "f", "/f: exists and is not a folder"),
+    (lambda d: (d / "f").write_text("x") and d / "f" / "o", "/f is not a folder"),
     (lambda d: Path("/proc/formtrack-track"), "/proc"),
     (lambda d: (d / "o" / "poses.csv").mkdir(parents=True) or d / "o",
      "exists and is not an empty folder"),

@@ -102,6 +102,30 @@ def model_notes(scenario: Scenario) -> list[str]:
     return notes
 
 
+def _string_stability(formation: Formation, law: Law, omega: float | None) -> dict[str, Any]:
+    """The ``string_stability`` entry: peak gain ratios down the chain (and at the path's
+    frequency ``omega``, rad/s, when the path is a circle)."""
+    gains = chain_gains(formation, law, frequency_grid(law))
+    f = formation.followers
+    peaks = gains.peaks()
+    deeper = f[formation.parents[f] != formation.leader]
+    follower_peak = (
+        float(np.nanmax(peaks[deeper]))
+        if deeper.size and np.isfinite(peaks[deeper]).any()
+        else None
+    )
+    at_path = None
+    if omega is not None:
+        at_path = _floats(chain_gains(formation, law, [omega], gains.excitation).ratios[:, 0])
+    return {
+        "excitation": gains.excitation,
+        "peak_ratios": _floats(peaks),
+        "follower_peak": follower_peak,
+        "string_stable": None if follower_peak is None else bool(follower_peak <= 1.0 + 1e-9),
+        "ratios_at_path_frequency": at_path,
+    }
+
+
 def analyze(scenario: Scenario) -> dict[str, Any]:
     """Predictions of the theory for ``scenario`` (the ``formtrack analyze --json`` object).
 
@@ -165,20 +189,7 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
         }
     ub = ultimate_bounds(formation, law, speed_max, accel_max)
 
-    grid = frequency_grid(law)
-    gains = chain_gains(formation, law, grid)
-    f = formation.followers
-    peaks = gains.peaks()
-    deeper = f[formation.parents[f] != formation.leader]
-    follower_peak = (
-        float(np.nanmax(peaks[deeper]))
-        if deeper.size and np.isfinite(peaks[deeper]).any()
-        else None
-    )
-    at_path = None
-    if omega is not None:
-        at_path = _floats(chain_gains(formation, law, [omega], gains.excitation).ratios[:, 0])
-
+    string = _string_stability(formation, law, omega)
     dt = float(scenario.simulation.dt)
     sampled: dict[str, Any] = {
         "dt": dt,
@@ -237,13 +248,7 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
         "delta_bound": delta_bound(law, accel_max),
         "delta_amplitude": delta_amp,
         "ultimate_bound": ultimate,
-        "string_stability": {
-            "excitation": gains.excitation,
-            "peak_ratios": _floats(peaks),
-            "follower_peak": follower_peak,
-            "string_stable": None if follower_peak is None else bool(follower_peak <= 1.0 + 1e-9),
-            "ratios_at_path_frequency": at_path,
-        },
+        "string_stability": string,
         "max_stable_dt": max_stable_dt(formation, law),
         "max_stable_dt_bisection": max_stable_dt_bisection(formation, law) if dense else None,
         "sampled": sampled,

@@ -59,7 +59,6 @@ def write_live_run(result: Any) -> dict[str, Any]:
     ----------
     result : a :class:`formtrack.runtime.loop.LiveResult`
     """
-    from formtrack.files import atomic_output
     from formtrack.metrics import compute_metrics
     from formtrack.workflows.records import (
         METRICS_FILE,
@@ -74,8 +73,7 @@ def write_live_run(result: Any) -> dict[str, Any]:
         metrics = compute_metrics(traj).to_dict()
         metrics["dropped_frames"] = result.timing["dropped_frames"]
     if traj is not None:
-        with atomic_output(result.folder / TRAJECTORY_FILE) as tmp:
-            write_trajectory_csv(traj, tmp)
+        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)  # atomic
     metrics |= {
         **result.metadata,
         "law": None if traj is None else traj.metadata.get("law"),
@@ -83,8 +81,7 @@ def write_live_run(result: Any) -> dict[str, Any]:
         "stop_reason": result.stop_reason,
         "timing": result.timing,
     }
-    with atomic_output(result.folder / METRICS_FILE) as tmp:
-        write_json(metrics, tmp)
+    write_json(metrics, result.folder / METRICS_FILE)  # atomic
     return metrics
 
 

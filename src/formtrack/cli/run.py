@@ -165,7 +165,7 @@ def add_run_parsers(sub: Any) -> None:
         "--out", type=Path, default=None, help="output folder (default: a new folder under runs/)"
     )
     r.add_argument(
-        "--force", action="store_true", help="replace the run files of a non-empty --out"
+        "--force", action="store_true", help="replace a non-empty --out (the whole folder)"
     )
     r.add_argument("--no-figures", action="store_true", help="skip figures/")
     r.add_argument(
@@ -177,7 +177,7 @@ def add_run_parsers(sub: Any) -> None:
     r.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("scenarios", help="list the bundled presets")
-    s.add_argument("--show", metavar="PRESET", help="print one preset's YAML")
+    s.add_argument("--show", metavar="PRESET|FILE", help="print one preset's (or file's) YAML")
     s.set_defaults(func=_cmd_scenarios)
 
     v = sub.add_parser("validate", help="check a scenario file without running it")
@@ -203,6 +203,8 @@ def add_run_parsers(sub: Any) -> None:
         "reproduce", help="regenerate the paper's figures and Table 1 with a report"
     )
     rp.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
-    rp.add_argument("--force", action="store_true", help="replace files in a non-empty --out")
+    rp.add_argument(
+        "--force", action="store_true", help="replace a non-empty --out (the whole folder)"
+    )
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_reproduce)

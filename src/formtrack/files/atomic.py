@@ -9,11 +9,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from formtrack.errors import OutputError
+from formtrack.errors import FormtrackError, OutputError
 
 
 def os_error_line(path: Path | str, exc: OSError) -> str:
     """``path: reason`` on one line (``strerror`` when the OS gave one, never a traceback)."""
+    if isinstance(exc, FormtrackError):  # already one line that names its path
+        return str(exc)
     return f"{_one_line(str(path))}: {_reason(exc)}"
 
 

@@ -68,6 +68,19 @@ def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
     )
 
 
+def check_output(out: Path) -> None:
+    """Refuse, before any work, an animation output that cannot be written: a folder, a
+    suffix other than ``.gif`` or ``.mp4``, MP4 without ffmpeg, an unwritable place."""
+    suffix = out.suffix.lower()
+    if out.is_dir():
+        raise FormtrackError(f"--out {out}: is a folder; give a .gif or .mp4 file name")
+    if suffix not in (".gif", ".mp4"):
+        raise FormtrackError(f"--out {out}: use a .gif or .mp4 file name")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise FormtrackError("MP4 needs ffmpeg on the PATH; install it or write a .gif")
+    check_writable(out, what="--out")
+
+
 def animate(
     traj: Trajectory,
     out: Path,
@@ -92,14 +105,7 @@ def animate(
     trail : length of the trails (s of the run)
     progress : called with (frame, frames) while rendering
     """
-    suffix = out.suffix.lower()
-    if out.is_dir():
-        raise FormtrackError(f"--out {out}: is a folder; give a .gif or .mp4 file name")
-    if suffix not in (".gif", ".mp4"):
-        raise FormtrackError(f"--out {out}: use a .gif or .mp4 file name")
-    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise FormtrackError("MP4 needs ffmpeg on the PATH; install it or write a .gif")
-    check_writable(out, what="--out")
+    check_output(out)
     n = traj.n_robots
     chain = np.append(np.arange(1, n), -1) if parents is None else np.asarray(parents)
     unicycle = traj.states.shape[-1] == 3
@@ -189,7 +195,7 @@ def animate(
     except OSError as exc:
         raise OutputError(f"--out {os_error_line(out.parent, exc)}") from None
     rate = max(1, round(fps))
-    writer = PillowWriter(fps=rate) if suffix == ".gif" else FFMpegWriter(fps=rate)
+    writer = PillowWriter(fps=rate) if out.suffix.lower() == ".gif" else FFMpegWriter(fps=rate)
     with atomic_output(out) as part:
         # The writers pick the format from the name: render beside the temporary file.
         tmp = part.with_name(f"{part.name}{out.suffix}")

@@ -7,8 +7,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from formtrack.errors import FormtrackError, OutputError
-from formtrack.files import check_writable, os_error_line
-from formtrack.plotting.animation import animate
+from formtrack.files import os_error_line
+from formtrack.plotting.animation import animate, check_output
 from formtrack.scenario import load_scenario
 from formtrack.workflows.records import SCENARIO_FILE, TRAJECTORY_FILE, read_trajectory_csv
 
@@ -33,7 +33,7 @@ def animate_run(
         or cannot be written (each one line).
     """
     target = out or folder / "animation.gif"
-    check_writable(target, what="--out" if out is not None else "output", kind="file")
+    check_output(target)
     if not (folder / TRAJECTORY_FILE).is_file():
         raise FormtrackError(f"{folder}: not a run folder (no {TRAJECTORY_FILE})")
     traj = read_trajectory_csv(folder / TRAJECTORY_FILE)

@@ -97,6 +97,45 @@ def late_row_index(steps: int, output_every: int, dt: float) -> int:
     return int(rows[late[0]])
 
 
+def _pack_options(
+    law: Law,
+    model: RobotModel,
+    law_list: Sequence[Law],
+    model_list: Sequence[RobotModel],
+    quant: FloatArray,
+    *,
+    record: bool,
+    pairs: int,
+    per_robot: bool,
+    fused: bool,
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """The kernels' per-member parameters ``PAR (B, N_PARAMS)`` and shared flags ``FL``
+    (slots in :mod:`formtrack.sim.compiled.slots`); ``law`` and ``model`` are what the
+    members share (:func:`check_laws`, :func:`check_models`)."""
+    approx = law.approximate
+    unicycle = isinstance(model, UnicycleModel)
+    sensor = bool(np.any(quant > 0))
+    PAR = np.zeros((len(law_list), ks.N_PARAMS))
+    for b, (lw, md) in enumerate(zip(law_list, model_list, strict=True)):
+        PAR[b, ks.P_K], PAR[b, ks.P_KM] = lw.k, lw.km
+        PAR[b, ks.P_TAU] = float(lw.tau) if approx and lw.tau is not None else 0.0
+        if isinstance(md, UnicycleModel):
+            PAR[b, ks.P_L], PAR[b, ks.P_AXLE] = md.l, md.axle_length
+            PAR[b, ks.P_R] = md.wheel_radius
+            PAR[b, ks.P_LIM] = np.inf if md.max_wheel_speed is None else md.max_wheel_speed
+            PAR[b, ks.P_WQ] = 1e-3  # models.quantize_wheels: the Create's 1 mm/s
+    PAR[:, ks.P_SQ] = quant
+    sat_on = isinstance(model, UnicycleModel) and model.max_wheel_speed is not None
+    wq_on = isinstance(model, UnicycleModel) and model.quantize
+    FL = np.zeros(ks.N_FLAGS, dtype=np.int64)
+    FL[ks.F_MODEL], FL[ks.F_LAW], FL[ks.F_APPROX] = int(unicycle), _LAW_CODES[law.name], int(approx)
+    FL[ks.F_INIT] = int(law.filter_init == "measured")
+    FL[ks.F_SAT], FL[ks.F_WQ], FL[ks.F_SQ], FL[ks.F_ACT] = sat_on, wq_on, sensor, sat_on or wq_on
+    FL[ks.F_REC], FL[ks.F_PAIRS], FL[ks.F_PER_ROBOT] = record, pairs, per_robot
+    FL[ks.F_FUSED] = fused
+    return PAR, FL
+
+
 def simulate_batch(
     offsets: npt.ArrayLike,
     paths: Path | Sequence[Path],
@@ -191,24 +230,10 @@ def simulate_batch(
     # whose samples the general tile runs as fast.)
     fused = not unicycle and not sensor and law.name != "gamma2" and not pairs
 
-    PAR = np.zeros((B, ks.N_PARAMS))
-    for b, (lw, md) in enumerate(zip(law_list, model_list, strict=True)):
-        PAR[b, ks.P_K], PAR[b, ks.P_KM] = lw.k, lw.km
-        PAR[b, ks.P_TAU] = float(lw.tau) if approx and lw.tau is not None else 0.0
-        if isinstance(md, UnicycleModel):
-            PAR[b, ks.P_L], PAR[b, ks.P_AXLE] = md.l, md.axle_length
-            PAR[b, ks.P_R] = md.wheel_radius
-            PAR[b, ks.P_LIM] = np.inf if md.max_wheel_speed is None else md.max_wheel_speed
-            PAR[b, ks.P_WQ] = 1e-3  # models.quantize_wheels: the Create's 1 mm/s
-    PAR[:, ks.P_SQ] = quant
-    sat_on = isinstance(model, UnicycleModel) and model.max_wheel_speed is not None
-    wq_on = isinstance(model, UnicycleModel) and model.quantize
-    FL = np.zeros(ks.N_FLAGS, dtype=np.int64)
-    FL[ks.F_MODEL], FL[ks.F_LAW], FL[ks.F_APPROX] = int(unicycle), _LAW_CODES[law.name], int(approx)
-    FL[ks.F_INIT] = int(law.filter_init == "measured")
-    FL[ks.F_SAT], FL[ks.F_WQ], FL[ks.F_SQ], FL[ks.F_ACT] = sat_on, wq_on, sensor, sat_on or wq_on
-    FL[ks.F_REC], FL[ks.F_PAIRS], FL[ks.F_PER_ROBOT] = record, pairs, per_robot
-    FL[ks.F_FUSED] = fused
+    PAR, FL = _pack_options(
+        law, model, law_list, model_list, quant, record=record, pairs=pairs,
+        per_robot=per_robot, fused=fused,
+    )  # fmt: skip
     if members:
         block = max(8, tuning.members_unit_robots // n // 8 * 8)
     else:
