@@ -241,7 +241,7 @@ def test_a_large_fleet_draws_r1_the_leader_and_the_worst_robots_and_says_so(n: i
     note = f"(8 of {n} robots: R1, leader, the worst of each stretch between)"
     ws = plotting.plot_workspace(traj)
     assert [ln.get_label() for ln in ws.get_lines() if ln.get_label().startswith("R")] == [
-        plotting._robot_label(i, n) for i in rows
+        plotting.robot_label(i, n) for i in rows
     ]
     norms = plotting.plot_error_norms(traj)
     drawn = labelled(norms, "$\\|e_{")

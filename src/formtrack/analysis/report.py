@@ -149,6 +149,7 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
     ``numerical_checks`` says whether they ran. Values beyond the float range (errors that
     grow as ``|T|^(n-1)`` down a long gamma2 chain) are null, and ``overflow`` names the keys.
     """
+    # Over 120 lines with its key-by-key docstring; the body (about 105) builds one dict.
     formation: Formation = scenario.build_formation()
     law = scenario.build_law()
     path = scenario.build_path()

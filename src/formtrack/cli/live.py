@@ -323,7 +323,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     from formtrack.errors import ScenarioError
     from formtrack.files import atomic_output, check_writable
-    from formtrack.runtime.camera.calibration import Calibration, _cv2
+    from formtrack.runtime.camera.calibration import Calibration, cv2_module
     from formtrack.runtime.camera.offline import calibrate_image
     from formtrack.runtime.camera.sources import read_image
 
@@ -332,7 +332,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.force:
         raise FormtrackError(f"--out {args.out}: exists; pass --force to replace it")
     check_writable(args.out, what="--out")
-    image = read_image(args.image, _cv2().IMREAD_GRAYSCALE)
+    image = read_image(args.image, cv2_module().IMREAD_GRAYSCALE)
     try:
         calibration, pixels, residuals = calibrate_image(image, args.world, args.threshold)
     except ScenarioError as exc:  # the world points, checked as track checks them

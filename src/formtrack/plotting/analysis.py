@@ -25,7 +25,7 @@ from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.paths import Circle
 from formtrack.paths.base import ComplexArray
-from formtrack.plotting.figures import MAX_SHOWN, _robot_colors, shown_robots
+from formtrack.plotting.figures import MAX_SHOWN, robot_colors, shown_robots
 from formtrack.scenario import Scenario
 
 _SIZE = (10.0, 4.6)
@@ -43,7 +43,7 @@ def _drawn(n: int) -> list[tuple[int, tuple[float, float, float, float]]]:
     :mod:`formtrack.plotting.figures`), else
     :func:`~formtrack.plotting.figures.shown_robots` in tab10."""
     if n <= MAX_SHOWN:
-        return list(enumerate(_robot_colors(n)))
+        return list(enumerate(robot_colors(n)))
     cmap = mpl.colormaps["tab10"]
     return [(i, cmap(j)) for j, i in enumerate(shown_robots(n))]
 

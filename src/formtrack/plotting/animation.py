@@ -20,10 +20,10 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle as Disc
 
-from formtrack._types import Trajectory
+from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError, OutputError
 from formtrack.files import atomic_output, check_writable, os_error_line
-from formtrack.plotting.figures import _robot_label, _shown
+from formtrack.plotting.figures import drawn_robots, robot_label
 
 #: Most frames one animation may have (10^4: over 8 minutes at 20 fps).
 MAX_FRAMES = 10_000
@@ -81,6 +81,47 @@ def check_output(out: Path) -> None:
     check_writable(out, what="--out")
 
 
+def _arena(
+    traj: Trajectory, z: FloatArray, rear: FloatArray, unicycle: bool
+) -> tuple[Figure, Axes]:
+    """The figure and its axes, framed on every finite point of the run."""
+    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
+    ax = fig.add_subplot()
+    pts = np.concatenate([z.reshape(-1, 2), rear.reshape(-1, 2), traj.reference])
+    pts = pts[np.isfinite(pts).all(axis=1)]  # a lost robot (NaN) is not drawn
+    if pts.shape[0] == 0:
+        raise FormtrackError("the run has no finite position to draw (every sample is NaN)")
+    pad = (CREATE_RADIUS if unicycle else 0.05) + 0.05 * np.ptp(pts, axis=0).max()
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, alpha=0.3)
+    title = " — ".join(str(traj.metadata[k]) for k in ("scenario", "law") if traj.metadata.get(k))
+    ax.set_title(title, fontsize="medium")
+    return fig, ax
+
+
+def _save(anim: FuncAnimation, out: Path, fps: float) -> None:
+    """Render ``anim`` to ``out`` atomically (the suffix picks GIF or MP4)."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {os_error_line(out.parent, exc)}") from None
+    rate = max(1, round(fps))
+    writer = PillowWriter(fps=rate) if out.suffix.lower() == ".gif" else FFMpegWriter(fps=rate)
+    with atomic_output(out) as part:
+        # The writers pick the format from the name: render beside the temporary file.
+        tmp = part.with_name(f"{part.name}{out.suffix}")
+        try:
+            anim.save(str(tmp), writer=writer, dpi=90)
+            tmp.replace(part)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
 def animate(
     traj: Trajectory,
     out: Path,
@@ -109,27 +150,14 @@ def animate(
     n = traj.n_robots
     chain = np.append(np.arange(1, n), -1) if parents is None else np.asarray(parents)
     unicycle = traj.states.shape[-1] == 3
-    drawn = _shown(traj)  # every robot of a small fleet; R1, the leader and a few of a large one
+    drawn = drawn_robots(
+        traj
+    )  # every robot of a small fleet; R1, the leader and a few of a large one
     z = traj.outputs
     rear = traj.states[..., :2]
     idx = _frames(traj.t, fps, speed)
 
-    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
-    ax = fig.add_subplot()
-    pts = np.concatenate([z.reshape(-1, 2), rear.reshape(-1, 2), traj.reference])
-    pts = pts[np.isfinite(pts).all(axis=1)]  # a lost robot (NaN) is not drawn
-    if pts.shape[0] == 0:
-        raise FormtrackError("the run has no finite position to draw (every sample is NaN)")
-    pad = (CREATE_RADIUS if unicycle else 0.05) + 0.05 * np.ptp(pts, axis=0).max()
-    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(True, alpha=0.3)
-    title = " — ".join(str(traj.metadata[k]) for k in ("scenario", "law") if traj.metadata.get(k))
-    ax.set_title(title, fontsize="medium")
+    fig, ax = _arena(traj, z, rear, unicycle)
     ax.plot(traj.reference[:, 0], traj.reference[:, 1], "--", color="0.4", lw=1.0, label="m(t)")
     (m_dot,) = ax.plot([], [], "x", color="black", ms=8, mew=2)
     links = LineCollection([], colors="0.3", linewidths=1.0, zorder=2)
@@ -156,7 +184,7 @@ def animate(
                 _disc(ax, Disc((0, 0), FRONT_MARK / 2, fc="white", ec="black", lw=0.6, zorder=4))
             )
         (dot,) = ax.plot(
-            [], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=_robot_label(i, n)
+            [], [], "o", color=c, ms=4 if unicycle else 8, zorder=5, label=robot_label(i, n)
         )
         dots.append(dot)
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
@@ -190,18 +218,5 @@ def animate(
             progress(frame + 1, len(idx))
 
     anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000 / fps, blit=False)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"--out {os_error_line(out.parent, exc)}") from None
-    rate = max(1, round(fps))
-    writer = PillowWriter(fps=rate) if out.suffix.lower() == ".gif" else FFMpegWriter(fps=rate)
-    with atomic_output(out) as part:
-        # The writers pick the format from the name: render beside the temporary file.
-        tmp = part.with_name(f"{part.name}{out.suffix}")
-        try:
-            anim.save(str(tmp), writer=writer, dpi=90)
-            tmp.replace(part)
-        finally:
-            tmp.unlink(missing_ok=True)
+    _save(anim, out, fps)
     return out

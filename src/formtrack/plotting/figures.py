@@ -38,12 +38,12 @@ _NO_DELTAS = "exact velocities: no estimates"
 _LOG_DECADES_FLOOR = 1e-12
 
 
-def _robot_label(i: int, n: int) -> str:
+def robot_label(i: int, n: int) -> str:
     """Legend label of row ``i``: ``R{i+1}``, the leader (last row) marked as such."""
     return f"R{i + 1} (leader)" if i == n - 1 else f"R{i + 1}"
 
 
-def _robot_colors(n: int) -> list[tuple[float, float, float, float]]:
+def robot_colors(n: int) -> list[tuple[float, float, float, float]]:
     """One colour per robot, identical across panels (tab10; viridis beyond ten robots)."""
     cmap = mpl.colormaps["tab10" if n <= 10 else "viridis"]
     return [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
@@ -75,12 +75,12 @@ def shown_robots(n: int, errors: FloatArray | None = None) -> list[int]:
     return [0, *picks, n - 1]
 
 
-def _shown(traj: Trajectory) -> list[tuple[int, tuple[float, float, float, float]]]:
-    """(row, colour) of every robot drawn: :func:`_robot_colors` for a small fleet, tab10 in
+def drawn_robots(traj: Trajectory) -> list[tuple[int, tuple[float, float, float, float]]]:
+    """(row, colour) of every robot drawn: :func:`robot_colors` for a small fleet, tab10 in
     chain order for the robots drawn of a large one."""
     n = traj.n_robots
     if n <= MAX_SHOWN:
-        return list(enumerate(_robot_colors(n)))
+        return list(enumerate(robot_colors(n)))
     cmap = mpl.colormaps["tab10"]
     return [(i, cmap(k)) for k, i in enumerate(shown_robots(n, traj.errors))]
 
@@ -128,7 +128,7 @@ def _plot_components(
     """
     n = traj.n_robots
     styles = ("-", "--", ":", "-.")
-    shown = _shown(traj)
+    shown = drawn_robots(traj)
     for i, color in shown:
         for c, (symbol, sub) in enumerate(names):
             label = f"${symbol}_{{{sub}{i + 1}}}$"
@@ -172,8 +172,8 @@ def plot_workspace(traj: Trajectory, ax: Axes | None = None) -> Axes:
     n = traj.n_robots
     z = traj.outputs
     ax.plot(traj.reference[:, 0], traj.reference[:, 1], label="$m(t)$", zorder=3, **_PATH_STYLE)
-    for i, color in _shown(traj):
-        ax.plot(z[:, i, 0], z[:, i, 1], color=color, linewidth=1.5, label=_robot_label(i, n))
+    for i, color in drawn_robots(traj):
+        ax.plot(z[:, i, 0], z[:, i, 1], color=color, linewidth=1.5, label=robot_label(i, n))
         ax.plot(*z[0, i], markeredgecolor=color, **_START_STYLE)
         ax.plot(*z[-1, i], color=color, **_END_STYLE)
     _note_subset(ax, n)
@@ -227,7 +227,7 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None, log: bool = False
     ax = _axes(ax)
     norms = np.linalg.norm(traj.errors, axis=2)
     n = traj.n_robots
-    for i, color in _shown(traj):
+    for i, color in drawn_robots(traj):
         ax.plot(traj.t, norms[:, i], color=color, lw=1.4, label=rf"$\|e_{{{i + 1}}}\|$")
     if n > MAX_SHOWN:  # the robots not drawn still count: the worst of all of them
         label = rf"$\max_i \|e_i\|$ (all {n})"
@@ -262,7 +262,7 @@ def plot_deltas(traj: Trajectory, ax: Axes | None = None, log: bool = False) -> 
         return _time_axes(traj, ax, ylabel)
     norms = np.linalg.norm(traj.deltas, axis=2)
     n = traj.n_robots
-    for row, color in [*_shown(traj), (n, (0.0, 0.0, 0.0, 1.0))]:
+    for row, color in [*drawn_robots(traj), (n, (0.0, 0.0, 0.0, 1.0))]:
         if not np.all(np.isnan(norms[:, row])):
             j = row + 1
             ax.plot(traj.t, norms[:, row], color=color, lw=1.4, label=rf"$\|\delta_{{{j}}}\|$")

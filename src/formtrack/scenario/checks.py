@@ -9,7 +9,7 @@ from formtrack.errors import ExpressionError, ScenarioError
 from formtrack.paths import Formula
 from formtrack.paths.check import MAX_PATH_VALUE, path_problem
 from formtrack.scenario.live import CalibrationSpec, LiveSpec
-from formtrack.scenario.messages import _rows, _show
+from formtrack.scenario.messages import rows_of, show
 from formtrack.scenario.model import Scenario
 from formtrack.scenario.specs import (
     MAX_OUTPUT_ROWS,
@@ -31,7 +31,7 @@ def _check_fleet(s: Scenario) -> None:
     if r.initial is not None and r.count is not None:
         raise ScenarioError(
             f"robots.initial and robots.count are mutually exclusive; give one, got "
-            f"{_rows(len(r.initial))} and count {r.count}"
+            f"{rows_of(len(r.initial))} and count {r.count}"
         )
     if r.layout is not None and r.count is None:
         raise ScenarioError("robots.layout needs robots.count, got a layout and no count")
@@ -43,7 +43,7 @@ def _check_fleet(s: Scenario) -> None:
         )
     if r.layout is not None and r.layout.heading != 0 and not isinstance(r, UnicycleRobotsSpec):
         raise ScenarioError(
-            f"robots.layout.heading applies to unicycle robots, got {_show(r.layout.heading)} "
+            f"robots.layout.heading applies to unicycle robots, got {show(r.layout.heading)} "
             f"with model '{r.model}'"
         )
     if f.offsets is not None and f.repeat is not None:
@@ -78,7 +78,7 @@ def _check_sizes(s: Scenario) -> None:
                 where = f"robots.layout: R{i + 1}"
             raise ScenarioError(
                 f"{where} must lie within {MAX_PATH_VALUE:g} m of the origin, got "
-                f"{_show(states[i, :2].tolist())}"
+                f"{show(states[i, :2].tolist())}"
             )
     if links.size and not extent <= MAX_PATH_VALUE:
         key = "formation.offsets" if s.formation.offsets is not None else "formation.repeat"
@@ -102,16 +102,16 @@ def _check_engine(s: Scenario) -> None:
         if value != 0:
             raise ScenarioError(
                 f"simulation.engine 'compiled' supports ideal or quantised sensing only; "
-                f"sensing.{key} must be 0, got {_show(value)} (use engine 'reference')"
+                f"sensing.{key} must be 0, got {show(value)} (use engine 'reference')"
             )
     if s.safety.avoidance_radius != 0:
         raise ScenarioError(
             "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, "
-            f"got {_show(s.safety.avoidance_radius)} (use engine 'reference')"
+            f"got {show(s.safety.avoidance_radius)} (use engine 'reference')"
         )
 
 
-def _check(s: Scenario) -> None:
+def check_scenario(s: Scenario) -> None:
     """Rules that span fields (pydantic checked each field alone)."""
     _check_fleet(s)
     _check_engine(s)
@@ -122,7 +122,7 @@ def _check(s: Scenario) -> None:
         if len(row) != width:
             raise ScenarioError(
                 f"robots.initial[{i}] has {len(row)} numbers; {s.robots.model} robots need "
-                f"{width} ({names}), got {_show(row)}"
+                f"{width} ({names}), got {show(row)}"
             )
     if isinstance(s.robots, UnicycleRobotsSpec) and s.robots.offset_distance == 0:
         raise ScenarioError(
@@ -133,7 +133,7 @@ def _check(s: Scenario) -> None:
     if offsets is not None and len(offsets) != n - 1:
         have = f"robots.initial has {n}" if s.robots.initial is not None else f"robots.count is {n}"
         raise ScenarioError(
-            f"formation.offsets has {_rows(len(offsets))} but {have}; "
+            f"formation.offsets has {rows_of(len(offsets))} but {have}; "
             f"expected {n - 1} (one offset per follower)"
         )
     _check_sizes(s)
@@ -143,7 +143,7 @@ def _check(s: Scenario) -> None:
     if c.tau is not None and c.tau < 1.0 / MAX_RATE:
         raise ScenarioError(
             f"control.tau must be >= {1.0 / MAX_RATE:g} s (a filter rate 1/tau of at most "
-            f"{MAX_RATE:g} 1/s, as for k and km), got {_show(c.tau)}"
+            f"{MAX_RATE:g} 1/s, as for k and km), got {show(c.tau)}"
         )
     p = s.path
     if isinstance(p, WaypointsSpec):
@@ -265,7 +265,7 @@ def _check_mode(s: Scenario) -> None:
             if key != "seed" and getattr(spec, key) != getattr(default, key):
                 raise ScenarioError(
                     f"{section}.{key} applies to simulation.mode 'sampled', got "
-                    f"{_show(getattr(spec, key))} with mode 'continuous'"
+                    f"{show(getattr(spec, key))} with mode 'continuous'"
                 )
 
 
@@ -281,13 +281,13 @@ def _check_waypoints(p: WaypointsSpec) -> None:
     if np.any(d <= 0):
         i = int(np.flatnonzero(d <= 0)[0]) + 1
         raise ScenarioError(
-            f"path.times must be strictly increasing, got {_show(p.times[i])} "
-            f"after {_show(p.times[i - 1])}"
+            f"path.times must be strictly increasing, got {show(p.times[i])} "
+            f"after {show(p.times[i - 1])}"
         )
     if p.ends == "periodic" and p.points[0] != p.points[-1]:
         raise ScenarioError(
-            f"path.ends 'periodic' needs the first and last points equal, got {_show(p.points[0])} "
-            f"and {_show(p.points[-1])}"
+            f"path.ends 'periodic' needs the first and last points equal, got {show(p.points[0])} "
+            f"and {show(p.points[-1])}"
         )
 
 
@@ -302,7 +302,7 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
     if s.robots.offset_distance < 0:
         raise ScenarioError(
             "robots.offset_distance must be > 0 for a live run (the front mark is l ahead of "
-            f"the rear one), got {_show(s.robots.offset_distance)}"
+            f"the rear one), got {show(s.robots.offset_distance)}"
         )
     ports = live.robots.ports
     if ports and len(ports) != n:
@@ -313,14 +313,14 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
     twice = [p for i, p in enumerate(ports) if p in ports[:i]]
     if twice:
         raise ScenarioError(
-            f"live.robots.ports lists {_show(twice[0])} twice; each robot needs its own port"
+            f"live.robots.ports lists {show(twice[0])} twice; each robot needs its own port"
         )
     for key, size in (
         ("live.camera.resolution", live.camera.resolution),
         ("live.emulate.resolution", live.emulate.resolution),
     ):
         if size is not None and len(size) != 2:
-            raise ScenarioError(f"{key} must be [width, height] in pixels, got {_show(size)}")
+            raise ScenarioError(f"{key} must be [width, height] in pixels, got {show(size)}")
     for key, box in (
         ("live.safety.arena", live.safety.arena),
         ("live.emulate.view", live.emulate.view),
@@ -330,21 +330,21 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
         ):
             raise ScenarioError(
                 f"{key} must be [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax, "
-                f"got {_show(box)}"
+                f"got {show(box)}"
             )
     tr = live.tracker
     if tr.rear_diameter <= tr.front_diameter:
         raise ScenarioError(
             "live.tracker.rear_diameter must be > live.tracker.front_diameter (rear and front "
-            f"marks are told apart by size), got {_show(tr.rear_diameter)} and "
-            f"{_show(tr.front_diameter)}"
+            f"marks are told apart by size), got {show(tr.rear_diameter)} and "
+            f"{show(tr.front_diameter)}"
         )
     l = s.robots.offset_distance
     if (tr.rear_diameter + tr.front_diameter) / 2 >= l:
         raise ScenarioError(
             "live.tracker: the marks overlap; (rear_diameter + front_diameter) / 2 must be < "
-            f"robots.offset_distance ({_show(l)}), got "
-            f"{_show((tr.rear_diameter + tr.front_diameter) / 2)}"
+            f"robots.offset_distance ({show(l)}), got "
+            f"{show((tr.rear_diameter + tr.front_diameter) / 2)}"
         )
     arena = live.safety.arena
     if arena is not None:
@@ -352,15 +352,15 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
         for i, row in enumerate(s.initial_states().tolist()):
             if not (x0 <= row[0] <= x1 and y0 <= row[1] <= y1):
                 raise ScenarioError(
-                    f"robots.initial[{i}] starts outside live.safety.arena {_show(arena)}, got "
-                    f"{_show(row[:2])}"
+                    f"robots.initial[{i}] starts outside live.safety.arena {show(arena)}, got "
+                    f"{show(row[:2])}"
                 )
     camera = live.camera
     if camera.source in ("folder", "genicam") and not isinstance(camera.device, str):
         what = "a folder of images" if camera.source == "folder" else "a GenTL producer (.cti)"
         raise ScenarioError(
             f"live.camera.device must be {what} for source '{camera.source}', got "
-            f"{_show(camera.device)}"
+            f"{show(camera.device)}"
         )
     for i, f in enumerate(live.emulate.faults):
         where = f"live.emulate.faults[{i}]"
@@ -371,10 +371,10 @@ def _check_live(s: Scenario, live: LiveSpec) -> None:
         if f.until is not None and f.type == "unplug":
             raise ScenarioError(
                 f"{where}.until applies to type 'hide' (an unplugged link stays unplugged), got "
-                f"{_show(f.until)}"
+                f"{show(f.until)}"
             )
         if f.until is not None and f.until <= f.at:
-            raise ScenarioError(f"{where}.until must be > at ({_show(f.at)}), got {_show(f.until)}")
+            raise ScenarioError(f"{where}.until must be > at ({show(f.at)}), got {show(f.until)}")
 
 
 #: Largest coordinate of a calibration point: metres on the floor, pixels in the image.
@@ -399,7 +399,7 @@ def check_calibration_points(points: npt.ArrayLike, key: str) -> None:
         if not (np.all(np.isfinite(row)) and np.all(np.abs(row) <= limit)):
             raise ScenarioError(
                 f"calibration.{key}[{i}] must be finite and within +-{limit:g}, "
-                f"got {_show(row.tolist())}"
+                f"got {show(row.tolist())}"
             )
     if p.shape[0] < 4:
         raise ScenarioError(f"calibration.{key} needs at least 4 points, got {p.shape[0]}")
@@ -409,18 +409,18 @@ def check_calibration_points(points: npt.ArrayLike, key: str) -> None:
     if first.size:
         a, b = int(first[0]), int(second[0])
         raise ScenarioError(
-            f"calibration.{key}[{b}] repeats {key}[{a}] ({_show(p[a].tolist())}); "
+            f"calibration.{key}[{b}] repeats {key}[{a}] ({show(p[a].tolist())}); "
             "each mark must be a different point"
         )
     sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
     if not sv[0] > 0 or sv[1] < 1e-3 * sv[0]:
         raise ScenarioError(
             f"calibration.{key} must not all lie on one line (a homography needs 4 points "
-            f"in general position), got {_show(p.tolist())}"
+            f"in general position), got {show(p.tolist())}"
         )
 
 
-def _check_calibration(c: CalibrationSpec) -> None:
+def check_calibration(c: CalibrationSpec) -> None:
     if len(c.image_points) != len(c.world_points):
         raise ScenarioError(
             f"calibration.image_points has {len(c.image_points)} entries but "
@@ -435,5 +435,5 @@ def _check_calibration(c: CalibrationSpec) -> None:
         )
     if c.resolution is not None and len(c.resolution) != 2:
         raise ScenarioError(
-            f"calibration.resolution must be [width, height] in pixels, got {_show(c.resolution)}"
+            f"calibration.resolution must be [width, height] in pixels, got {show(c.resolution)}"
         )

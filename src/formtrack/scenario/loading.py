@@ -10,9 +10,9 @@ from typing import Any
 from pydantic import ValidationError
 
 from formtrack.errors import ScenarioError
-from formtrack.scenario.checks import _check, _check_calibration
+from formtrack.scenario.checks import check_calibration, check_scenario
 from formtrack.scenario.live import CalibrationSpec
-from formtrack.scenario.messages import _describe, _kind
+from formtrack.scenario.messages import describe, kind_of
 from formtrack.scenario.model import Scenario
 from formtrack.scenario.specs import _Spec
 
@@ -29,7 +29,7 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
     if not isinstance(data, Mapping):
         raise ScenarioError(
             f"{prefix}a scenario must be a mapping with keys robots, formation, path, control, "
-            f"simulation; got {_kind(data)}"
+            f"simulation; got {kind_of(data)}"
         )
     data = dict(data)
     robots = data.get("robots")
@@ -44,9 +44,9 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
             if len(errs) > 1
             else ""
         )
-        raise ScenarioError(prefix + _describe(errs[0]) + more) from None
+        raise ScenarioError(prefix + describe(errs[0]) + more) from None
     try:
-        _check(scenario)
+        check_scenario(scenario)
     except ScenarioError as exc:
         raise ScenarioError(prefix + str(exc)) from None
     if scenario.simulation.output_dt is None:
@@ -127,15 +127,15 @@ def load_calibration(source: str | FilePath) -> CalibrationSpec:
     if not isinstance(data, Mapping):
         raise ScenarioError(
             f"{source}: a calibration file must be a mapping with keys image_points, "
-            f"world_points; got {_kind(data)}"
+            f"world_points; got {kind_of(data)}"
         )
     try:
         spec = _CalibrationFile.model_validate({"calibration": dict(data)}).calibration
     except ValidationError as exc:
         errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")  # typos first
-        raise ScenarioError(f"{source}: {_describe(errs[0])}") from None
+        raise ScenarioError(f"{source}: {describe(errs[0])}") from None
     try:
-        _check_calibration(spec)
+        check_calibration(spec)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
     return spec

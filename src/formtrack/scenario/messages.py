@@ -63,7 +63,7 @@ _SECTIONS: dict[str, type[_Spec]] = {
 PATH_TYPES = ("circle", "line", "lemniscate", "waypoints", "expression")
 
 
-def _describe(err: Mapping[str, Any]) -> str:
+def describe(err: Mapping[str, Any]) -> str:
     loc = list(err["loc"])
     kind = err["type"]
     ctx = err.get("ctx") or {}
@@ -99,7 +99,7 @@ def _describe(err: Mapping[str, Any]) -> str:
         key, options = ("model", ROBOT_MODELS) if where == "robots" else ("type", PATH_TYPES)
         close = difflib.get_close_matches(tag, options, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        return f"{where}.{key} must be one of {', '.join(options)}, got {_show(tag)}{hint}"
+        return f"{where}.{key} must be one of {', '.join(options)}, got {show(tag)}{hint}"
     if kind == "literal_error":
         expected = str(ctx.get("expected", ""))
         choices = [o.strip(" '") for o in expected.replace(" or ", ",").split(",")]
@@ -107,7 +107,7 @@ def _describe(err: Mapping[str, Any]) -> str:
             difflib.get_close_matches(str(value), choices, n=1) if isinstance(value, str) else []
         )
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        return f"{where} must be one of {expected}, got {_show(value)}{hint}"
+        return f"{where} must be one of {expected}, got {show(value)}{hint}"
     if kind in ("too_short", "too_long"):
         lo, hi = ctx.get("min_length"), ctx.get("max_length")
         if 2 in (lo, hi):
@@ -116,8 +116,8 @@ def _describe(err: Mapping[str, Any]) -> str:
             need = f"have at least {lo} entr{'y' if lo == 1 else 'ies'}"
         else:
             need = f"have at most {hi} entries"
-        return f"{where} must {need}, got {_show(value)}"
-    return f"{where} {_rule(kind, ctx, err)}, got {_show(value)}"
+        return f"{where} must {need}, got {show(value)}"
+    return f"{where} {_rule(kind, ctx, err)}, got {show(value)}"
 
 
 _BOUNDS = {
@@ -143,11 +143,11 @@ _TYPES = {
 def _rule(kind: str, ctx: Mapping[str, Any], err: Mapping[str, Any]) -> str:
     if kind in _BOUNDS:
         op, key = _BOUNDS[kind]
-        return f"must be {op} {_show(ctx.get(key))}"
+        return f"must be {op} {show(ctx.get(key))}"
     return _TYPES.get(kind, str(err.get("msg", "is invalid")).lower())
 
 
-def _rows(k: int) -> str:
+def rows_of(k: int) -> str:
     return f"{k} row" if k == 1 else f"{k} rows"
 
 
@@ -158,7 +158,7 @@ def _dotted(loc: list[Any]) -> str:
     return out
 
 
-def _kind(v: Any) -> str:
+def kind_of(v: Any) -> str:
     if v is None:
         return "an empty document"
     if isinstance(v, list):
@@ -168,7 +168,7 @@ def _kind(v: Any) -> str:
     return f"a {type(v).__name__}"
 
 
-def _show(v: Any) -> str:
+def show(v: Any) -> str:
     if isinstance(v, float) and not math.isfinite(v):
         return str(v)
     if isinstance(v, float) and v.is_integer() and abs(v) < 1e15:
@@ -176,9 +176,9 @@ def _show(v: Any) -> str:
     if isinstance(v, str):
         text = repr(v)
     elif isinstance(v, Mapping):
-        text = "{" + ", ".join(f"{k}: {_show(x)}" for k, x in v.items()) + "}"
+        text = "{" + ", ".join(f"{k}: {show(x)}" for k, x in v.items()) + "}"
     elif isinstance(v, list | tuple):
-        text = "[" + ", ".join(_show(x) for x in v) + "]"
+        text = "[" + ", ".join(show(x) for x in v) + "]"
     elif v is None:
         text = "null"
     else:

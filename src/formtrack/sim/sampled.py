@@ -18,6 +18,7 @@ from collections import deque
 from collections.abc import Callable
 
 import numpy as np
+import numpy.typing as npt
 
 from formtrack._types import FloatArray, Trajectory
 from formtrack.controller import ControllerConfig, initial_state, step
@@ -151,6 +152,32 @@ def simulate_sampled(
             states = robot.step(states, command, dt)
             check_state((k + 1) * dt, states, Loop(formation, law, path, dt))  # issue 10
 
+    return _trajectory(
+        path, law, robot, dt, rows, (rec_states, rec_meas, rec_cmd, rec_ubar, rec_err),
+        (rec_phi, rec_phim, rec_deltas), (e_norm, d_norm),
+        {"min_inter_robot_distance": closest, "saturated_steps": saturated_steps,
+         "dropped_frames": dropped},
+    )  # fmt: skip
+
+
+def _trajectory(
+    path: Path,
+    law: Law,
+    robot: RobotModel,
+    dt: float,
+    rows: npt.NDArray[np.int64],
+    records: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    estimates: tuple[FloatArray, FloatArray, FloatArray | None],
+    norms: tuple[FloatArray, FloatArray],
+    facts: dict[str, float | int],
+) -> Trajectory:
+    """The record of a sampled run: ``records`` = (states, measured, commands, u_bar, errors)
+    on the output ``rows``, ``estimates`` = (phi, phi_m, deltas), ``norms`` = the fleet error
+    and delta norms at every sample (their trapezoid integrals), ``facts`` for the metadata."""
+    rec_states, rec_meas, rec_cmd, rec_ubar, rec_err = records
+    rec_phi, rec_phim, rec_deltas = estimates
+    e_norm, d_norm = norms
+    steps = e_norm.shape[0] - 1
     t_all = np.arange(steps + 1) * dt
     t_rec = rows.astype(np.float64) * dt
     m_rec, dm_rec, _ = path.jet(t_rec)
@@ -177,9 +204,7 @@ def simulate_sampled(
             "engine": "sampled",
             "law": law.label,
             "dt": dt,
-            "min_inter_robot_distance": closest,
-            "saturated_steps": saturated_steps,
-            "dropped_frames": dropped,
+            **facts,
             "integration": "trapezoid over every sample",
         },
     )

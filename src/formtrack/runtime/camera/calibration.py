@@ -26,7 +26,7 @@ from formtrack.errors import FormtrackError, ScenarioError
 
 
 @cache
-def _cv2() -> Any:
+def cv2_module() -> Any:
     try:
         import cv2
     except ImportError:
@@ -90,7 +90,7 @@ class Calibration:
         resolution: tuple[int, int] | None = None,
     ) -> Calibration:
         """Least-squares homography of ``world_points (k, 2)`` onto ``image_points (k, 2)``."""
-        cv2 = _cv2()
+        cv2 = cv2_module()
         Km = None if K is None else np.asarray(K, dtype=np.float64)
         dm = None if dist is None else np.asarray(dist, dtype=np.float64)
         img = np.asarray(image_points, dtype=np.float64).reshape(-1, 2)
@@ -163,7 +163,7 @@ class Calibration:
         p = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if self.K is None or self.dist is None or p.shape[0] == 0:
             return p
-        cv2 = _cv2()
+        cv2 = cv2_module()
         out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.dist, P=self.K)
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 

@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from formtrack._types import BoolArray, FloatArray
-from formtrack.runtime.camera.calibration import _cv2
+from formtrack.runtime.camera.calibration import cv2_module
 from formtrack.runtime.interfaces import UInt8Array
 
 #: Sampling steps done by reading each row as wider unsigned integers (see :func:`sample`).
@@ -78,7 +78,7 @@ def find_blobs(
     labelling pass costs more than a few contours and less than many (each contour is a
     Python object), so the tracker labels when it looks for many robots.
     """
-    cv2 = _cv2()
+    cv2 = cv2_module()
     _, binary = cv2.threshold(sample(image, step), threshold, 255, cv2.THRESH_BINARY)
     if labels:
         _, _, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
@@ -142,7 +142,7 @@ def measure(image: UInt8Array, centres: FloatArray, half: int, low: int) -> Meas
     # over many windows; for a few (a live frame's, run with cold caches after the wait for
     # the camera) numpy's shorter call path costs less. The same numbers either way.
     if pixels.size > _OPENCV_FROM:
-        levels = _cv2().subtract(pixels, low).astype(np.float32)
+        levels = cv2_module().subtract(pixels, low).astype(np.float32)
     else:
         levels = pixels.astype(np.float32)
         levels -= low

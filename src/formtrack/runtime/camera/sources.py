@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from formtrack.errors import FormtrackError
-from formtrack.runtime.camera.calibration import _cv2
+from formtrack.runtime.camera.calibration import cv2_module
 from formtrack.runtime.camera.quiet import captured_stderr
 from formtrack.runtime.interfaces import Frame, FrameSource, UInt8Array
 
@@ -31,7 +31,7 @@ class UnusableImage(FormtrackError):
 
 
 def _grey(image: Any) -> UInt8Array:
-    cv2 = _cv2()
+    cv2 = cv2_module()
     if image.ndim == 3:
         code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         image = cv2.cvtColor(image, code)
@@ -60,7 +60,7 @@ class OpenCVCamera:
         resolution: tuple[int, int] | None = None,
         exposure_us: float | None = None,
     ) -> None:
-        cv2 = _cv2()
+        cv2 = cv2_module()
         self.device = device
         with captured_stderr() as said:  # FFmpeg and V4L2 complain on fd 2
             self._cap = cv2.VideoCapture(device)
@@ -82,7 +82,7 @@ class OpenCVCamera:
 
     def read(self) -> Frame:
         """The next frame (a file's end raises ``EOFError``)."""
-        cv2 = _cv2()
+        cv2 = cv2_module()
         ok, image = self._cap.read()
         now = time.monotonic()
         if not ok:
@@ -178,7 +178,7 @@ def read_image(path: Path, flags: int | None = None) -> Any:
         Not a regular file, empty, or not an image OpenCV can decode (with its reason, if it
         gave one).
     """
-    cv2 = _cv2()
+    cv2 = cv2_module()
     if not path.is_file():
         raise UnusableImage(f"{_shown(path)}: not a file")
     try:

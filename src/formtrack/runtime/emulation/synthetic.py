@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from formtrack._types import BoolArray, FloatArray
-from formtrack.runtime.camera.calibration import Calibration, _cv2, apply_homography, distort
+from formtrack.runtime.camera.calibration import Calibration, apply_homography, cv2_module, distort
 from formtrack.runtime.clock import Clock, FramePacer
 from formtrack.runtime.emulation.world import World
 from formtrack.runtime.interfaces import Frame, UInt8Array
@@ -96,7 +96,7 @@ class CameraGeometry:
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pix = np.stack([u.ravel(), v.ravel()], axis=-1)
         if self.dist is not None:
-            cv2 = _cv2()
+            cv2 = cv2_module()
             pix = cv2.undistortPoints(pix.reshape(-1, 1, 2), self.K, self.dist, P=self.K)
             pix = np.asarray(pix, dtype=np.float64).reshape(-1, 2)
         world = apply_homography(np.asarray(np.linalg.inv(self.H), np.float64), pix)
@@ -240,7 +240,7 @@ class SyntheticCamera:
             min(u + half + 1, w),
         )
         win = np.s_[v0:v1, u0:u1]
-        cv2 = _cv2()
+        cv2 = cv2_module()
         d = cv2.magnitude(
             self._X[win] - np.float32(centre[0]), self._Y[win] - np.float32(centre[1])
         )

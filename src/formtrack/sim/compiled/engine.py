@@ -183,6 +183,7 @@ def simulate_batch(
     -------
     BatchResult
     """
+    # Over 120 lines with its numpydoc docstring; the body (about 110) is the engine's front.
     kern = _kernels()
     import numba
 
