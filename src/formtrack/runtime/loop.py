@@ -43,9 +43,8 @@ from formtrack.runtime.process import (
     stop_on_signals,
 )
 from formtrack.runtime.record import Record, record_trajectory
-from formtrack.runtime.runlog import RunLog
+from formtrack.runtime.runlog import FLUSH_INTERVAL, RunLog
 from formtrack.runtime.timing import Deadlines, record_timing
-from formtrack.scenario.live import LiveSpec
 
 __all__ = [
     "Deadlines",
@@ -80,7 +79,7 @@ class LoopSettings:
     duration: float
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     deadlines: Deadlines = field(default_factory=Deadlines.from_spec)
-    flush_interval: float = LiveSpec.model_fields["log_flush"].default
+    flush_interval: float = FLUSH_INTERVAL
     start_timeout: float = 1.0
     priority: int | None = None
 

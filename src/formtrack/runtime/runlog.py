@@ -32,6 +32,10 @@ from formtrack._types import FloatArray
 from formtrack.errors import OutputError
 from formtrack.files import os_error_line
 from formtrack.runtime.lines import LineWriter
+from formtrack.scenario.live import LiveSpec
+
+#: Seconds between flushes of the crash-safe logs (``live.log_flush``' default).
+FLUSH_INTERVAL = LiveSpec.model_fields["log_flush"].default
 
 FRAME_COLUMNS = "k,t,index,seen,capture_ms,track_ms,control_ms,send_ms,latency_ms,miss,dropped"
 
@@ -56,7 +60,9 @@ class RunLog:
     truth : also write ``truth.csv``
     """
 
-    def __init__(self, folder: Path, n: int, flush_interval: float = 0.2, truth: bool = False):
+    def __init__(
+        self, folder: Path, n: int, flush_interval: float = FLUSH_INTERVAL, truth: bool = False
+    ):
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

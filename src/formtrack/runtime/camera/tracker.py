@@ -33,10 +33,11 @@ from formtrack._types import BoolArray, FloatArray, IntArray
 from formtrack.runtime.camera.calibration import Calibration
 from formtrack.runtime.camera.marks import Measured, find_blobs, measure
 from formtrack.runtime.interfaces import UInt8Array
-from formtrack.scenario.live import TrackerSpec
+from formtrack.scenario.live import LiveSafetySpec, TrackerSpec
 
-#: Largest speed a robot's marks can move (m/s): the Create's 0.5 m/s.
-MAX_SPEED = 0.5
+#: Largest speed a robot's marks can move (m/s): the Create's rim-speed limit, the default of
+#: ``live.safety.max_wheel_speed``.
+MAX_SPEED = LiveSafetySpec().max_wheel_speed
 _BIG = 1e9
 _SPEC = TrackerSpec()  # the defaults' one home: a scenario's live.tracker
 # ufunc reductions: ndarray.all() and friends go through a Python wrapper first

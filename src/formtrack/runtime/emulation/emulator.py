@@ -34,6 +34,7 @@ from formtrack.runtime.clock import Clock
 from formtrack.runtime.emulation.world import World
 from formtrack.runtime.lines import LineWriter
 from formtrack.runtime.robots import oi
+from formtrack.runtime.runlog import FLUSH_INTERVAL
 
 #: The Create's update period (s): commands take effect at the next update.
 UPDATE_PERIOD = 0.015
@@ -247,7 +248,7 @@ class EmulatedFleet:
         model: str = "create",
         update_period: float = UPDATE_PERIOD,
         axle_length: float = 0.25,
-        flush_interval: float = 0.2,
+        flush_interval: float = FLUSH_INTERVAL,
     ) -> None:
         self.log = LineWriter(folder / LINK_LOG, LINK_LOG_HEADER, flush_interval)
         self.robots = [

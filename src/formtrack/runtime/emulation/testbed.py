@@ -56,6 +56,7 @@ from formtrack.runtime.emulation.emulator import UPDATE_PERIOD
 from formtrack.runtime.emulation.synthetic import CameraGeometry
 from formtrack.runtime.interfaces import Frame
 from formtrack.runtime.process import PinnedThread, split_cpus
+from formtrack.runtime.runlog import FLUSH_INTERVAL
 
 #: Frames the ring holds: the child rewrites a slot SLOTS frames after filling it.
 SLOTS = 8
@@ -98,7 +99,7 @@ class TestbedSpec:
     seed: int = 0
     model: str = "create"
     update_period: float = UPDATE_PERIOD
-    flush_interval: float = 0.2
+    flush_interval: float = FLUSH_INTERVAL
     hide: list[tuple[int, float, float | None]] = field(default_factory=list)
     unplug: list[tuple[int, float]] = field(default_factory=list)
     cpus: tuple[int, ...] | None = None

@@ -21,11 +21,15 @@ from formtrack._types import FloatArray
 from formtrack.errors import RobotLinkError
 from formtrack.runtime.clock import Clock, RealClock
 from formtrack.runtime.robots import oi
+from formtrack.scenario.live import LinkSpec
 
 #: Default baud rate of each robot model.
 BAUD = {"create": 57600, "create2": 115200}
-#: The Create's update period (s): the fastest useful command rate.
-COMMAND_INTERVAL = 0.015
+_LINK = LinkSpec()  # the defaults' one home: a scenario's live.robots
+#: The Create's update period (s): the fastest useful command rate (``live.robots``' default).
+COMMAND_INTERVAL = _LINK.command_interval
+#: Seconds to wait for a sensor reply (``live.robots.reply_timeout``' default).
+REPLY_TIMEOUT = _LINK.reply_timeout
 
 
 def _serial_module() -> Any:
@@ -63,7 +67,7 @@ class CreateLink:
         baud: int | None = None,
         mode: str = "safe",
         command_interval: float = COMMAND_INTERVAL,
-        reply_timeout: float = 1.0,
+        reply_timeout: float = REPLY_TIMEOUT,
         write_timeout: float = 0.1,
         clock: Clock | None = None,
     ) -> None:
@@ -244,7 +248,7 @@ class SerialFleet:
         baud: int | None = None,
         mode: str = "safe",
         command_interval: float = COMMAND_INTERVAL,
-        reply_timeout: float = 1.0,
+        reply_timeout: float = REPLY_TIMEOUT,
         clock: Clock | None = None,
     ) -> SerialFleet:
         """Open every robot's port in turn (closing the opened ones if one fails)."""
