@@ -10,7 +10,7 @@ import pytest
 
 from formtrack._types import Trajectory
 from formtrack.closedloop import closed_loop
-from formtrack.errors import FormtrackError
+from formtrack.errors import FormationError, FormtrackError
 from formtrack.formation import Formation
 from formtrack.geometry import fleet_norm, unused_rows
 from formtrack.laws import Law, control
@@ -451,8 +451,12 @@ def test_linspace_grid_uses_one_expm(monkeypatch, chain5, z0, circle):
 def test_nonzero_leader_offset_is_rejected():
     # The leader follows m(t) itself; an offset in its row would make the law and the
     # closed-loop matrices disagree, so Formation refuses it.
-    with pytest.raises(ValueError, match="leader's offset row must be zero"):
+    with pytest.raises(FormationError, match="leader's offset row must be zero"):
         Formation(np.array([1, -1]), np.array([[0.5, 0.2], [0.3, -0.4]]))
+    with pytest.raises(FormationError, match="exactly one leader"):
+        Formation(np.array([-1, -1]), np.zeros((2, 2)))
+    with pytest.raises(FormationError, match="cycle"):
+        Formation(np.array([1, 2, 1, -1]), np.zeros((4, 2)))
 
 
 def test_continuous_engine_starts_at_zero(chain5, z0, circle):

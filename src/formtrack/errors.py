@@ -20,6 +20,11 @@ class ScenarioError(FormtrackError, ValueError):
     """
 
 
+class FormationError(FormtrackError, ValueError):
+    """A formation's parent map or offsets are not a leader-rooted tree (one leader, no
+    cycle, parents inside the formation, a zero offset row for the leader)."""
+
+
 class LawError(FormtrackError, ValueError):
     """A control law was built with a bad name, velocity mode, gain or filter constant, or
     evaluated without the velocities it needs.

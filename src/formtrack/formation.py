@@ -17,6 +17,7 @@ from typing import TypeVar
 import numpy as np
 
 from formtrack._types import BoolArray, FloatArray, IntArray
+from formtrack.errors import FormationError
 
 _A = TypeVar("_A", bound=np.ndarray)
 
@@ -42,16 +43,18 @@ class Formation:
         offsets = np.asarray(self.offsets, dtype=np.float64)
         n = parents.shape[0]
         if parents.ndim != 1 or offsets.shape != (n, 2):
-            raise ValueError(
+            raise FormationError(
                 f"parents must be (n,) and offsets (n, 2); got {parents.shape} and {offsets.shape}"
             )
         roots = np.flatnonzero(parents < 0)
         if roots.size != 1:
-            raise ValueError(f"a formation needs exactly one leader (parent -1), got {roots.size}")
+            raise FormationError(
+                f"a formation needs exactly one leader (parent -1), got {roots.size}"
+            )
         if np.any(parents >= n) or np.any(parents == np.arange(n)):
-            raise ValueError("parents must index other robots of the formation")
+            raise FormationError("parents must index other robots of the formation")
         if np.any(offsets[roots[0]] != 0.0):
-            raise ValueError(f"the leader's offset row must be zero, got {offsets[roots[0]]}")
+            raise FormationError(f"the leader's offset row must be zero, got {offsets[roots[0]]}")
         _check_reaches_leader(parents, int(roots[0]))
         object.__setattr__(self, "parents", parents)
         object.__setattr__(self, "offsets", offsets)
@@ -176,7 +179,7 @@ def _check_reaches_leader(parents: IntArray, leader: int) -> None:
     for _ in range(max(1, int(np.ceil(np.log2(max(parents.shape[0], 2))))) + 1):
         anc = anc[anc]
     if np.any(anc != leader):
-        raise ValueError("the parent map has a cycle: every follower must reach the leader")
+        raise FormationError("the parent map has a cycle: every follower must reach the leader")
 
 
 def _depth_levels(parents: IntArray) -> tuple[IntArray, ...]:
