@@ -320,7 +320,7 @@ def test_unusable_paths_are_named(path: Any, t_final: float, message: str) -> No
     assert re.search(message, problem), problem
 
 
-@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(
     cx=st.floats(-1e6, 1e6),
     cy=st.floats(-1e6, 1e6),

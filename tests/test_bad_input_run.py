@@ -124,7 +124,7 @@ def test_a_second_writer_is_refused_naming_the_first(
 ) -> None:
     out = tmp_path / "X"
     first = tmp_path / "first.yaml"
-    first.write_text(scenario(300, "first"))
+    first.write_text(scenario(60, "first"))  # busy for seconds after it takes the lock
     a = _start("run", str(first), "--out", str(out), "--no-figures")
     try:
         _wait_for(_holds(out, a), a, "the first run's lock")

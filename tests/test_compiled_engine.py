@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -420,6 +421,7 @@ finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 positive = st.floats(1e-3, 1e3, allow_nan=False, allow_infinity=False)
 
 
+@functools.cache  # compiled once for every example
 def _kernel_rules() -> Any:
     prepare_cache()
     from numba import njit
