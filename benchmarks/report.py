@@ -69,8 +69,9 @@ def _fleets(r: dict[str, Any], row: Any, big: int) -> list[str]:
     lines += [
         "",
         "Point robots (ideal sensing, gamma1 or no feed-forward) take the fused tile "
-        "(`sim/compiled/kernels/point.py`): one pass per cache block and sample. Unicycles take the "
-        "general tile (`sim/compiled/kernels/chain.py`). The per-step overhead of the compiled engine "
+        "(`sim/compiled/kernels/point.py`): one pass per cache block and sample. "
+        "Unicycles take the general tile (`sim/compiled/kernels/chain.py`). "
+        "The per-step overhead of the compiled engine "
         f"is the step time at n = 3 ({p3['step_us_1t'] * 1e3:.0f} ns for point robots, "
         f"{u3['step_us_1t'] * 1e3:.0f} ns for unicycles, one thread), against "
         f"{p3['numpy_step_us']:.1f} µs and {u3['numpy_step_us']:.1f} µs for numpy.",
@@ -164,7 +165,8 @@ def write_report(r: dict[str, Any], path: Path) -> None:
         f"- a batch of {paper['batch']:,} variants (random initial positions, tau log-spaced "
         f"0.005-0.5, per-robot metrics on): {paper['batch_s']:.2f} s on 2 threads "
         f"({paper['batch_1t_s']:.2f} s on one), {_e(paper['batch_scenario_steps_per_s'])} "
-        f"scenario-steps/s, with the members in the vector lanes (`sim/compiled/kernels/members.py`, "
+        f"scenario-steps/s, with the members in the vector lanes "
+        f"(`sim/compiled/kernels/members.py`, "
         f"lanes: {paper['batch_lanes']}): "
         f"{2e9 * paper['batch_s'] / (paper['batch'] * 5001):.0f} ns per member and sample per "
         f"thread; plain numpy batched over {paper['numpy_batch']:,} variants: "
