@@ -263,13 +263,23 @@ def _hardware_scenario(tmp_path: Path, ports: list[str]) -> Path:
     return path
 
 
+def _still_waiting(proc: subprocess.Popen[str], deadline: float, what: str) -> None:
+    """Fail if ``proc`` ended, or if ``what`` did not come before a safety-net ``deadline``
+    (a hung build, not a measurement: no assertion here is about how long anything took)."""
+    if proc.poll() is not None:
+        pytest.fail(f"formtrack ended before {what}: {proc.communicate()}")
+    if time.monotonic() > deadline:
+        proc.kill()
+        pytest.fail(f"no {what} within the safety net")
+
+
 def _read_until(master: int, wanted: bytes, proc: subprocess.Popen[str]) -> None:
     """Read what the driver writes to a robot's port until ``wanted`` came (event ordering:
     the process is then waiting for the robot's answer)."""
     got = b""
     deadline = time.monotonic() + 120  # a safety net only
     while wanted not in got:
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        _still_waiting(proc, deadline, f"{wanted!r} on the robot's port")
         ready, _, _ = select.select([master], [], [], 0.1)
         if ready:
             got += os.read(master, 64)
@@ -326,7 +336,7 @@ def test_sigterm_while_the_test_bed_starts_leaks_no_shared_memory_or_folder(
     try:
         deadline = time.monotonic() + 120  # a safety net: the child comes within seconds
         while not _children(proc.pid):
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            _still_waiting(proc, deadline, "the test bed's child process")
             time.sleep(0.005)
         testbed = _children(proc.pid)
         if group:  # as a service manager stops a unit: the test bed gets it too
