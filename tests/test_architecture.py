@@ -40,10 +40,12 @@ LAYERS = {
     # L5 what a command does end to end; pictures
     "workflows": 5,
     "plotting": 5,
-    # L6 the command line and the package's front door
-    "cli": 6,
-    "__main__": 6,
-    "__init__": 6,
+    # L6 long-running front ends: the operator console (a web server)
+    "console": 6,
+    # L7 the command line and the package's front door
+    "cli": 7,
+    "__main__": 7,
+    "__init__": 7,
 }
 MAX_ROOT_MODULES = 12
 
@@ -133,7 +135,7 @@ def test_sim_and_runtime_never_import_each_other() -> None:
 def test_only_workflows_and_cli_see_both_sim_and_runtime() -> None:
     for unit, deps in _graph().items():
         if {"sim", "runtime"} <= deps:
-            assert unit in ("workflows", "cli"), f"{unit} imports both sim and runtime"
+            assert unit in ("workflows", "console", "cli"), f"{unit} imports both sim and runtime"
 
 
 def test_the_pictures_never_import_workflows_or_the_cli() -> None:

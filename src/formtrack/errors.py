@@ -71,5 +71,10 @@ class NonFiniteError(FormtrackError, ArithmeticError):
     """
 
 
+class ConsoleInputError(FormtrackError, ValueError):
+    """An operator console input or command was refused (unknown field, a value out of its
+    bounds, a path that cannot be driven). The message names the field, the rule and the value."""
+
+
 class SolverBudgetError(FormtrackError, RuntimeError):
     """The adaptive solver used up its budget of right-hand-side evaluations."""

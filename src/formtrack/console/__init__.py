@@ -1,0 +1,12 @@
+"""The operator console: a web page served by formtrack from which a person drives the leader
+online and watches every run live (``formtrack console``).
+
+- :mod:`formtrack.console.session`: the run behind the page (simulated in real time, emulated
+  or real robots), one thread, driven through a small thread-safe API (:class:`Session`);
+- :mod:`formtrack.console.protocol`: the WebSocket protocol, every client message validated;
+- :mod:`formtrack.console.server`: the Starlette application served by uvicorn (token,
+  ``Origin`` check, one controlling client, dead man, rate limits);
+- ``static/``: the page (plain files, no build step, nothing loaded from elsewhere).
+
+The protocol and the security model are documented in ``docs/console.md``.
+"""
