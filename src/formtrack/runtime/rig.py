@@ -220,8 +220,8 @@ def planned_view(scenario: Scenario, extent: npt.ArrayLike | None = None) -> Flo
     if extent is None:
         t = np.linspace(0.0, scenario.simulation.t_final, 400)
         m = scenario.build_path()(t)
-        c = scenario.build_formation().offsets
-        chain = np.cumsum(c[::-1], axis=0)[::-1]  # each robot's offset from the leader
+        formation = scenario.build_formation()
+        chain = formation.accumulate(formation.offsets)  # each robot's offset from the leader
         pts = np.concatenate(
             [(m[:, None, :] + chain[None]).reshape(-1, 2), scenario.initial_states()[:, :2]]
         )

@@ -67,7 +67,11 @@ def _check_sizes(s: Scenario) -> None:
         states = s.initial_states()
         c = s.formation_offsets()
         links = c if c.ndim == 2 else np.broadcast_to(c, (max(s.n_robots - 1, 0), 2))
-        extent = float(np.abs(np.cumsum(links[::-1], axis=0)).max()) if links.size else 0.0
+        if s.formation.parents is not None and links.size:  # each robot's offset to the leader
+            formation = s.build_formation()
+            extent = float(np.abs(formation.accumulate(formation.offsets)).max())
+        else:
+            extent = float(np.abs(np.cumsum(links[::-1], axis=0)).max()) if links.size else 0.0
     if states.size:
         pos = np.abs(states[:, :2])
         worst = float(pos.max()) if np.isfinite(pos).all() else float("inf")
@@ -84,7 +88,8 @@ def _check_sizes(s: Scenario) -> None:
         key = "formation.offsets" if s.formation.offsets is not None else "formation.repeat"
         raise ScenarioError(
             f"{key} must keep every robot within {MAX_PATH_VALUE:g} m of the leader (the "
-            f"sum of the offsets down the chain), got {extent:.3g} m"
+            f"sum of the offsets down the {'tree' if s.formation.parents else 'chain'}), got "
+            f"{extent:.3g} m"
         )
 
 
@@ -104,6 +109,11 @@ def _check_engine(s: Scenario) -> None:
                 f"simulation.engine 'compiled' supports ideal or quantised sensing only; "
                 f"sensing.{key} must be 0, got {show(value)} (use engine 'reference')"
             )
+    if s.is_tree:
+        raise ScenarioError(
+            "simulation.engine 'compiled' runs chains; formation.parents gives a tree "
+            "(use engine 'reference')"
+        )
     if s.safety.avoidance_radius != 0:
         raise ScenarioError(
             "simulation.engine 'compiled' has no avoidance; safety.avoidance_radius must be 0, "
@@ -130,8 +140,11 @@ def check_scenario(s: Scenario) -> None:
             "determinant l), got 0"
         )
     offsets = s.formation.offsets
+    have = f"robots.initial has {n}" if s.robots.initial is not None else f"robots.count is {n}"
+    if s.formation.parents is not None:
+        check_parents(s.formation.parents, n, have)
+        have = f"formation.parents has {n - 1} follower{'s' if n != 2 else ''}"
     if offsets is not None and len(offsets) != n - 1:
-        have = f"robots.initial has {n}" if s.robots.initial is not None else f"robots.count is {n}"
         raise ScenarioError(
             f"formation.offsets has {rows_of(len(offsets))} but {have}; "
             f"expected {n - 1} (one offset per follower)"
@@ -183,6 +196,52 @@ def check_scenario(s: Scenario) -> None:
             "simulation.method 'exact' needs a circle, line or lemniscate path, "
             f"got path.type '{p.type}'"
         )
+
+
+def check_parents(parents: list[int | None], n: int, have: str) -> None:
+    """``formation.parents``: one entry per robot, robot numbers 1..n or null, one leader,
+    every robot reaching it (no cycle); ``have`` says where n comes from.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the robot (R_i, 1-based as in the paper) and the rule.
+    """
+    if len(parents) != n:
+        raise ScenarioError(
+            f"formation.parents has {len(parents)} entr{'y' if len(parents) == 1 else 'ies'} "
+            f"but {have}; expected {n} (one per robot, null for the leader)"
+        )
+    for i, p in enumerate(parents):
+        if p is not None and not 1 <= p <= n:
+            raise ScenarioError(
+                f"formation.parents[{i}]: R{i + 1} must follow a robot 1..{n} (or null for the "
+                f"leader), got {p}"
+            )
+        if p == i + 1:
+            raise ScenarioError(f"formation.parents[{i}]: R{i + 1} cannot follow itself, got {p}")
+    leaders = [i + 1 for i, p in enumerate(parents) if p is None]
+    if len(leaders) != 1:
+        got = "none" if not leaders else f"{len(leaders)}: " + ", ".join(f"R{r}" for r in leaders)
+        raise ScenarioError(f"formation.parents must have exactly one leader (null), got {got}")
+    # Walk up from each robot not yet known to reach the leader; each robot is walked once.
+    reaches = [False] * (n + 1)
+    reaches[leaders[0]] = True
+    for start in range(1, n + 1):
+        trail: dict[int, None] = {}
+        r: int | None = start
+        while r is not None and not reaches[r] and r not in trail:
+            trail[r] = None
+            r = parents[r - 1]
+        if r is not None and r in trail:
+            walk = list(trail)
+            loop = [*walk[walk.index(r) :], r]
+            raise ScenarioError(
+                f"formation.parents: R{start} never reaches the leader R{leaders[0]}; "
+                f"{' -> '.join(f'R{x}' for x in loop)} is a cycle"
+            )
+        for x in trail:
+            reaches[x] = True
 
 
 _PATH_PROBLEMS: dict[tuple[str, float], str | None] = {}

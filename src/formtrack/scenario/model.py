@@ -51,18 +51,32 @@ class Scenario(_Spec):
         return len(r.initial) if r.initial is not None else int(r.count or 0)
 
     def formation_offsets(self) -> FloatArray:
-        """``(n - 1, 2)`` offsets c_21, c_32, ... (m), or ``(2,)`` when one serves every link."""
+        """``(n - 1, 2)`` offsets (m), one per follower in robot order (the chain's c_21, c_32,
+        ...), or ``(2,)`` when one serves every link."""
         f = self.formation
         if f.repeat is not None:
             return np.asarray(f.repeat, dtype=np.float64)
         return np.asarray(f.offsets or [], dtype=np.float64).reshape(-1, 2)
 
+    @property
+    def is_tree(self) -> bool:
+        """True when ``formation.parents`` gives a formation other than the chain of eq. (2)."""
+        p = self.formation.parents
+        n = self.n_robots
+        return p is not None and p != [*range(2, n + 1), None]
+
     def build_formation(self) -> Formation:
-        """The chain of eq. (2)."""
+        """The chain of eq. (2), or the tree of ``formation.parents``."""
         c = self.formation_offsets()
         if c.shape == (2,):
             c = np.tile(c, (self.n_robots - 1, 1))
-        return Formation.chain(c)
+        parents = self.formation.parents
+        if parents is None:
+            return Formation.chain(c)
+        rows = np.array([-1 if p is None else p - 1 for p in parents], dtype=np.int64)
+        offsets = np.zeros((rows.shape[0], 2))
+        offsets[rows >= 0] = c
+        return Formation(rows, offsets)
 
     def build_path(self) -> Path:
         """The marching path object."""

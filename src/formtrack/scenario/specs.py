@@ -81,14 +81,22 @@ RobotsSpec = Annotated[PointRobotsSpec | UnicycleRobotsSpec, Field(discriminator
 ROBOT_MODELS = ("point", "unicycle")
 
 
+RobotNumber = Annotated[int, Field(strict=True)]
+
+
 class FormationSpec(_Spec):
     """``formation``: offsets c_21, c_32, ...: the position of R_i relative to R_(i+1).
 
     ``repeat: [cx, cy]`` instead of ``offsets`` uses the same offset for every link.
+    ``parents`` makes the formation a tree: one entry per robot, R_1 first, each the number
+    (1-based) of the robot it follows, null for the one leader; ``offsets`` then holds one row
+    per follower in robot order (the leader skipped), its position relative to its parent.
+    ``parents: [2, 3, ..., n, null]`` is the chain.
     """
 
     offsets: list[Vec2] | None = None
     repeat: Vec2 | None = None
+    parents: list[RobotNumber | None] | None = None
 
 
 class CircleSpec(_Spec):

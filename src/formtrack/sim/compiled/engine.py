@@ -351,6 +351,8 @@ def scenario_limits(s: Scenario) -> str | None:
             return f"sensing.{key} is not 0 (the compiled engine senses ideally or quantised)"
     if s.safety.avoidance_radius != 0:
         return "safety.avoidance_radius is not 0 (the compiled engine has no avoidance)"
+    if s.is_tree:
+        return "formation.parents gives a tree (the compiled engine runs chains)"
     return None
 
 
