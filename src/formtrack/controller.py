@@ -28,9 +28,10 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 
 from formtrack._types import BoolArray, FloatArray
+from formtrack.errors import LawError
 from formtrack.estimators import filter_step, initial_filter_state
 from formtrack.formation import Formation
-from formtrack.laws import Law, control
+from formtrack.laws import Law, control, robot_control
 from formtrack.models import RobotModel, UnicycleModel
 from formtrack.paths import Path
 from formtrack.safety import Avoidance, avoidance
@@ -231,3 +232,164 @@ def _neighbour_velocities(
     if config.shares_commands:  # the oldest command kept; zeros before the first sample
         return shared, shared[0] if shared else np.zeros((config.formation.n, 2))
     return shared, None
+
+
+# One robot's sample: what the agent of a decentralised run computes from its own inputs.
+
+
+@dataclass(frozen=True)
+class RobotNeeds:
+    """What robot ``i``'s law reads at each sample, besides its own measured state.
+
+    Parameters
+    ----------
+    parent : the row of the robot whose measured state it reads (None: the leader)
+    path_position : m(t) (the leader's tracking term, or the filter of phi_m)
+    path_velocity : dm/dt (exact velocities, the leader and gamma1 followers)
+    parent_velocity : its parent's published command (gamma2, exact velocities)
+    publishes_velocity : some follower reads this robot's command (gamma2, exact velocities)
+    """
+
+    parent: int | None
+    path_position: bool
+    path_velocity: bool
+    parent_velocity: bool
+    publishes_velocity: bool
+
+    @property
+    def path(self) -> bool:
+        """True when the robot reads the path at all."""
+        return self.path_position or self.path_velocity
+
+
+def robot_needs(config: ControllerConfig, i: int) -> RobotNeeds:
+    """The information robot ``i``'s law needs (Sections 3 and 4; docs/decentralised.md)."""
+    f, law = config.formation, config.law
+    leader = i == f.leader
+    uses_path = leader or law.feed_forward == "path"
+    exact_parent = law.feed_forward == "parent" and not law.approximate
+    return RobotNeeds(
+        parent=None if leader else int(f.parents[i]),
+        path_position=leader or (uses_path and law.approximate),
+        path_velocity=uses_path and not law.approximate,
+        parent_velocity=exact_parent and not leader,
+        publishes_velocity=exact_parent and bool(f.has_followers[i]),
+    )
+
+
+class RobotState(NamedTuple):
+    """One robot's controller memory between samples.
+
+    Parameters
+    ----------
+    eta_m : (2,) its filter of the path (m); NaN when its law does not estimate phi_m
+    eta_parent : (2,) its filter of its parent's controlled point (gamma2, approximate
+        velocities; m); NaN otherwise
+    last_t : time of the last sample used (s)
+    """
+
+    eta_m: FloatArray
+    eta_parent: FloatArray
+    last_t: float
+
+
+class RobotInputs(NamedTuple):
+    """What robot ``i`` receives for one sample (None where :class:`RobotNeeds` says no).
+
+    Parameters
+    ----------
+    measured : (d,) its own measured state (a position, or ``[x, y, theta]``)
+    parent : (d,) its parent's measured state, None for the leader
+    m, dm : (2,) the path's position and velocity (m, m/s)
+    v_parent : (2,) its parent's command u (gamma2, exact velocities; m/s)
+    """
+
+    measured: FloatArray
+    parent: FloatArray | None = None
+    m: FloatArray | None = None
+    dm: FloatArray | None = None
+    v_parent: FloatArray | None = None
+
+
+class RobotOutput(NamedTuple):
+    """One robot's sample: the rows of :class:`ControllerOutput` for it.
+
+    Parameters
+    ----------
+    command : (2,) its actuator command; wheels : (2,) or None
+    u : (2,) the law's command before avoidance (what a gamma2 follower feeds forward)
+    phi_parent : (2,) its estimate of its parent's velocity (NaN when none), phi_m : (2,)
+    saturated : True when its wheels were scaled to the limit
+    """
+
+    command: FloatArray
+    wheels: FloatArray | None
+    u: FloatArray
+    phi_parent: FloatArray
+    phi_m: FloatArray
+    saturated: bool
+
+
+def robot_initial_state(
+    config: ControllerConfig, i: int, t: float, inputs: RobotInputs
+) -> RobotState:
+    """Robot ``i``'s memory before its first sample at ``t`` (s), as :func:`initial_state`
+    sets the fleet's: the filters start at zero or at the first measurement."""
+    needs, init = robot_needs(config, i), config.law.filter_init
+    nan = np.full(2, np.nan)
+    eta_m, eta_parent = nan, nan.copy()
+    if config.law.approximate and needs.path_position and inputs.m is not None:
+        eta_m = initial_filter_state(inputs.m, init)
+    if config.estimates_robots and inputs.parent is not None:
+        z_parent = config.model.outputs(inputs.parent[None])[0]
+        eta_parent = initial_filter_state(z_parent, init)
+    return RobotState(eta_m, eta_parent, t - config.period)
+
+
+def robot_step(
+    config: ControllerConfig, i: int, state: RobotState, t: float, inputs: RobotInputs
+) -> tuple[RobotState, RobotOutput]:
+    """Robot ``i``'s sample at time ``t`` (s) from its own inputs: the row ``i`` of
+    :func:`step` (without avoidance, which needs every robot's position, and without a
+    communication delay, which a transport gives instead).
+
+    Raises
+    ------
+    LawError
+        An input its law needs is missing.
+    """
+    law, model, f = config.law, config.model, config.formation
+    leader = i == f.leader
+    z = model.outputs(inputs.measured[None])[0]
+    eta_m, eta_parent = state.eta_m, state.eta_parent
+    phi_m = phi_parent = np.full(2, np.nan)
+    elapsed = t - state.last_t
+    target = _robot_target(config, i, inputs)
+    if law.approximate and not np.isnan(eta_m[0]) and inputs.m is not None:
+        eta_m, phi_m = filter_step(eta_m, inputs.m, elapsed, config.tau)
+    if config.estimates_robots and not leader:
+        eta_parent, phi_parent = filter_step(eta_parent, target, elapsed, config.tau)
+    v_path = phi_m if law.approximate else inputs.dm
+    v_parent = phi_parent if law.approximate else inputs.v_parent
+    u = robot_control(law, f, i, f.robot_error(i, z, target), v_path, v_parent)
+    if isinstance(model, UnicycleModel):
+        command, wheels, saturated = model.command_wheels(inputs.measured[None], u[None])
+        out = RobotOutput(command[0], wheels[0], u, phi_parent, phi_m, bool(saturated[0]))
+    else:
+        command, saturated = model.command(inputs.measured[None], u[None])
+        out = RobotOutput(command[0], None, u, phi_parent, phi_m, bool(saturated[0]))
+    return RobotState(eta_m, eta_parent, t), out
+
+
+def _robot_target(config: ControllerConfig, i: int, inputs: RobotInputs) -> FloatArray:
+    """``(2,)`` what robot ``i`` keeps its offset from: m(t) (the leader) or its parent's
+    controlled point."""
+    if i == config.formation.leader:
+        if inputs.m is None:
+            raise LawError(f"robot {i + 1} is the leader: its law needs the path m(t)")
+        return inputs.m
+    if inputs.parent is None:
+        p = int(config.formation.parents[i]) + 1
+        raise LawError(f"robot {i + 1}'s law needs its parent's (robot {p}) measured state")
+    out: FloatArray = config.model.outputs(inputs.parent[None])[0]
+    return out

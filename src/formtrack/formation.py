@@ -140,7 +140,18 @@ class Formation:
 
     def errors(self, z: FloatArray, m: FloatArray) -> FloatArray:
         """Formation errors e_i = z_i - z_i* of eq. (8), shape ``(..., n, 2)``."""
-        return np.asarray(z, dtype=np.float64) - self.desired(z, m)
+        return link_error(np.asarray(z, dtype=np.float64), self.parent_values(z, m), self.offsets)
+
+    def robot_error(self, i: int, z_i: FloatArray, target: FloatArray) -> FloatArray:
+        """Robot ``i``'s error e_i of eq. (8) from what it sees alone, shape ``(2,)``.
+
+        Parameters
+        ----------
+        i : the robot's row
+        z_i : (2,) its controlled point (m)
+        target : (2,) its parent's controlled point, or m(t) for the leader (m)
+        """
+        return link_error(z_i, target, self.offsets[i])
 
     def accumulate(self, a: FloatArray) -> FloatArray:
         """Solve ``u_i = a_i + u_parent(i)`` down the tree (``u_leader = a_leader``).
@@ -166,6 +177,14 @@ class Formation:
         f = self.followers
         P[f, self.parents[f]] = 1.0
         return P
+
+
+def link_error(z: FloatArray, target: FloatArray, offset: FloatArray) -> FloatArray:
+    """``z - (target + offset)``: the error of eq. (8) of a robot at ``z`` that should sit at
+    ``offset`` from ``target`` (its parent, or m(t) with a zero offset for the leader), m.
+    The one rule of :meth:`Formation.errors` (the fleet) and :meth:`Formation.robot_error`
+    (one robot's agent)."""
+    return z - (target + offset)
 
 
 def _frozen(a: _A) -> _A:

@@ -28,6 +28,7 @@ from formtrack.estimators import FilterInit
 from formtrack.formation import Formation
 
 LawName = Literal["gamma1", "gamma2", "none"]
+FeedForward = Literal["path", "parent", "none"]
 Velocities = Literal["exact", "approximate"]
 LAWS: tuple[LawName, ...] = ("gamma1", "gamma2", "none")
 #: A float or an array of them: the element-wise rules below take either.
@@ -105,6 +106,12 @@ class Law:
             return formation.has_followers
         return np.zeros(formation.n, dtype=bool)
 
+    @property
+    def feed_forward(self) -> FeedForward:
+        """What a follower adds to its tracking term: the path velocity (gamma1), its parent's
+        velocity (gamma2) or nothing (none); the leader always adds the path velocity."""
+        return _FEED_FORWARD[self.name]
+
     def gains(self, formation: Formation) -> FloatArray:
         """``(n,)`` tracking gains: k for followers, km for the leader."""
         g = np.full(formation.n, float(self.k))
@@ -143,10 +150,10 @@ def control(
     """
     v_path = np.asarray(v_path, dtype=np.float64)
     u = tracking_feedback(_gain_column(law, formation), formation.errors(z, m))
-    if law.name == "gamma1":  # the leader and every follower add the path velocity
+    if law.feed_forward == "path":  # the leader and every follower add the path velocity
         u += v_path[..., None, :]
         return u
-    if law.name == "gamma2" and v_robots is not None:
+    if law.feed_forward == "parent" and v_robots is not None:
         v = np.asarray(v_robots, dtype=np.float64)
         if v.shape == u.shape:  # the leader adds the path velocity, a follower its parent's
             u += formation.parent_values(v, v_path)
@@ -156,11 +163,53 @@ def control(
         u[..., f, :] += v[..., formation.parents[f], :]
         return u
     u[..., formation.leader, :] += v_path
-    if law.name == "gamma2":
+    if law.feed_forward == "parent":
         if law.approximate:
             raise LawError("gamma2 with approximate velocities needs v_robots")
         return formation.accumulate(u)
     return u
+
+
+def robot_control(
+    law: Law,
+    formation: Formation,
+    i: int,
+    error: FloatArray,
+    v_path: FloatArray | None,
+    v_parent: FloatArray | None,
+) -> FloatArray:
+    """Robot ``i``'s command u_i of eqs. (4), (5), (17), (18) from what it knows alone.
+
+    The rule of :func:`control` for one row, with the same element-wise terms
+    (:func:`tracking_feedback`, :func:`tracking_command`), so the agents of a decentralised
+    run compute, robot by robot, what :func:`control` computes for the fleet.
+
+    Parameters
+    ----------
+    law, formation : the law and the formation graph
+    i : the robot's row
+    error : (2,) its error e_i (:meth:`Formation.robot_error`), m
+    v_path : (2,) the path velocity it uses (dm/dt or its estimate phi_m), m/s; None when
+        its law does not add it (a gamma2 or none follower)
+    v_parent : (2,) for a gamma2 follower, its parent's velocity: the parent's own command
+        (exact) or its estimate phi_parent (approximate), m/s; None otherwise
+
+    Returns
+    -------
+    u : (2,) m/s
+    """
+    leader = i == formation.leader
+    gain = np.asarray(law.km if leader else law.k, dtype=np.float64)
+    ff = "path" if leader else law.feed_forward
+    if ff == "none":
+        return tracking_feedback(gain, np.asarray(error, dtype=np.float64))
+    v = v_path if ff == "path" else v_parent
+    if v is None:
+        raise LawError(f"robot {i + 1}'s {law.name} command needs its {ff}'s velocity")
+    return tracking_command(gain, np.asarray(error, dtype=np.float64), np.asarray(v))
+
+
+_FEED_FORWARD: dict[LawName, FeedForward] = {"gamma1": "path", "gamma2": "parent", "none": "none"}
 
 
 @lru_cache(maxsize=4)
