@@ -40,6 +40,9 @@ LAYERS = {
     # L5 what a command does end to end; pictures
     "workflows": 5,
     "plotting": 5,
+    # the decentralised runtime: agents step robots with the L2 controller (as sim does) and
+    # will drive runtime's robot links (L4), so it sits above both and imports only runtime
+    "agents": 5,
     # L6 long-running front ends: the operator console (a web server)
     "console": 6,
     # L7 the command line and the package's front door
@@ -167,6 +170,18 @@ def test_hardware_libraries_only_in_runtime(path: Path) -> None:
         assert name.split(".")[0] not in ("cv2", "serial", "harvesters"), (
             f"{path.relative_to(SRC)} imports {name}"
         )
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
+def test_zenoh_only_in_agents(path: Path) -> None:
+    if _top(path) == "agents":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] != "zenoh", f"{path.relative_to(SRC)} imports {name}"
+
+
+def test_the_agents_never_import_the_engines() -> None:
+    assert "sim" not in _graph().get("agents", set())
 
 
 def test_no_eval_or_exec_in_the_package() -> None:

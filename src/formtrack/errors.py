@@ -42,6 +42,11 @@ class RobotLinkError(FormtrackError, OSError):
     """A robot link (serial port, emulator, network) failed."""
 
 
+class TransportError(FormtrackError, OSError):
+    """The agents' middleware failed: a session that cannot open (a port in use, an endpoint
+    Zenoh refuses), an agent that died or went silent past its timeout."""
+
+
 class OutputError(FormtrackError, OSError):
     """A file or folder could not be written (read-only, missing, full disk, not a folder).
 

@@ -23,6 +23,7 @@ from formtrack.scenario.specs import (
     UnicycleRobotsSpec,
     WaypointsSpec,
 )
+from formtrack.scenario.transport import TransportSpec, endpoint_problem
 
 
 def _check_fleet(s: Scenario) -> None:
@@ -174,6 +175,8 @@ def check_scenario(s: Scenario) -> None:
         raise ScenarioError(f"path ({p.type}) over [0, {sim.t_final:g}] s: {problem}")
     if s.live is not None:
         _check_live(s, s.live)
+    if s.transport is not None:
+        check_transport(s.transport)
     output_dt = s.output_dt
     if output_dt > sim.t_final:
         raise ScenarioError(
@@ -495,4 +498,24 @@ def check_calibration(c: CalibrationSpec) -> None:
     if c.resolution is not None and len(c.resolution) != 2:
         raise ScenarioError(
             f"calibration.resolution must be [width, height] in pixels, got {show(c.resolution)}"
+        )
+
+
+def check_transport(spec: TransportSpec) -> None:
+    """The rules of ``transport`` that span fields.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the endpoint (``transport.listen[0]``), the rule and the value.
+    """
+    for key, endpoints in (("listen", spec.listen), ("connect", spec.connect)):
+        for i, text in enumerate(endpoints):
+            problem = endpoint_problem(text, listening=key == "listen")
+            if problem is not None:
+                raise ScenarioError(f"transport.{key}[{i}] {problem}, got {show(text)}")
+    if spec.mode == "client" and not spec.connect:
+        raise ScenarioError(
+            "transport.mode 'client' needs transport.connect (the Zenoh router to talk "
+            "through), got no endpoint"
         )

@@ -35,6 +35,7 @@ from formtrack.scenario.specs import (
     WaypointsSpec,
     _Spec,
 )
+from formtrack.scenario.transport import TransportSpec
 
 _SECTIONS: dict[str, type[_Spec]] = {
     "": Scenario,
@@ -59,6 +60,7 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "live.deadlines": DeadlinesSpec,
     "live.emulate": EmulateSpec,
     "calibration": CalibrationSpec,
+    "transport": TransportSpec,
 }
 PATH_TYPES = ("circle", "line", "lemniscate", "waypoints", "expression")
 

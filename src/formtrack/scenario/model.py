@@ -27,6 +27,7 @@ from formtrack.scenario.specs import (
     WaypointsSpec,
     _Spec,
 )
+from formtrack.scenario.transport import TransportSpec
 from formtrack.sensing import Sensing
 
 
@@ -43,6 +44,7 @@ class Scenario(_Spec):
     sensing: SensingSpec = SensingSpec()
     safety: SafetySpec = SafetySpec()
     live: LiveSpec | None = None
+    transport: TransportSpec | None = None
 
     @property
     def n_robots(self) -> int:

@@ -1,0 +1,190 @@
+"""The supervisor of a decentralised run: pose source, path source and recorder.
+
+With simulated robots the supervisor holds the world: the true states, moved exactly over
+each period by the robot model (:meth:`RobotModel.step`, the sampled engine's motion) under
+the commands the agents send on ``cmd/<i>``. At each sample it publishes, as the paper's
+vision system and the leader's reference would:
+
+* ``path``: m(t_k) and, when some law reads it, dm/dt(t_k) (the path source);
+* ``pose/<i>`` for every robot: its measured state (the sensing model of the scenario, the
+  sampled engine's :mod:`formtrack.sensing` calls in the same order, so even quantised or
+  noisy sensing is the same);
+
+then waits (lock-step) for every agent's ``cmd`` and ``status`` of that sample, records them
+and moves the world. It watches every agent's liveliness token: one that goes away ends the
+run with that agent named.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from formtrack._types import FloatArray
+from formtrack.agents.inbox import Clock, Inbox, Liveliness, Meter
+from formtrack.agents.transport import Transport
+from formtrack.agents.wire import Keys, pack, record_size
+from formtrack.controller import ControllerConfig, robot_needs
+from formtrack.errors import TransportError
+from formtrack.models import UnicycleModel
+from formtrack.sensing import Sensing, measure_points, measure_poses
+
+
+@dataclass
+class Recording:
+    """What the supervisor keeps of every sample (true states, measurements, the agents'
+    commands and statuses), the agents' reports and the run's events."""
+
+    states: list[FloatArray] = field(default_factory=list)
+    measured: list[FloatArray] = field(default_factory=list)
+    commands: list[FloatArray] = field(default_factory=list)
+    statuses: list[FloatArray] = field(default_factory=list)
+    reports: dict[int, dict[str, Any]] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    source: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class SupervisorSetup:
+    """What the supervisor runs.
+
+    Parameters
+    ----------
+    config : the controller (formation, path, law, model, period)
+    initial : (n, d) initial states
+    sensing : the measurement model (ideal by default)
+    keys : the fleet's keys
+    samples : number of samples (k = 0 .. samples - 1)
+    timeout : longest wait for one sample's commands (s)
+    start_timeout : longest wait for every agent to be ready (s)
+    """
+
+    config: ControllerConfig
+    initial: FloatArray
+    sensing: Sensing
+    keys: Keys
+    samples: int
+    timeout: float
+    start_timeout: float = 30.0
+
+
+def _measure(config: ControllerConfig, states: FloatArray, sensing: Sensing, rng: Any) -> Any:
+    model = config.model
+    if isinstance(model, UnicycleModel):
+        return measure_poses(states, model.l, sensing, rng)
+    return measure_points(states, sensing, rng)
+
+
+def run_supervisor(
+    setup: SupervisorSetup,
+    transport: Transport,
+    rec: Recording,
+    clock: Clock = time.time,
+    stop: threading.Event | None = None,
+) -> str:
+    """Run the world, the path and the pose sources in lock-step with the agents.
+
+    Parameters
+    ----------
+    setup, transport : what to run, and through what
+    rec : filled sample by sample (what was recorded stays there when the run fails)
+    clock : the senders' time (s)
+    stop : set from elsewhere (a signal) to end the run after the current sample
+
+    Returns
+    -------
+    str
+        The stop reason: ``"completed"`` or ``"interrupted"``.
+
+    Raises
+    ------
+    TransportError
+        An agent did not start, went away, or its sample did not come within the timeout.
+    """
+    config, keys, n = setup.config, setup.keys, setup.config.formation.n
+    meter = Meter()
+    inbox = Inbox(meter, clock)
+    running = {"on": True}
+
+    def gone(who: str) -> None:
+        if running["on"] and who.isdigit():
+            rec.events.append({"event": "agent_gone", "robot": int(who), "at": clock()})
+            inbox.fail(f"robot {who}'s agent went away (its liveliness token is gone)")
+
+    lively = Liveliness(gone)
+    ready = Liveliness()
+    for kind in ("cmd", "status"):
+        transport.subscribe(keys.of(kind, None) + "/*", inbox.subscriber(kind, keys.robot_of))
+    reports: dict[int, dict[str, Any]] = rec.reports
+    got_all = threading.Event()
+
+    def on_report(key: str, payload: bytes) -> None:
+        reports[keys.robot_of(key)] = json.loads(payload)
+        if len(reports) == n:
+            got_all.set()
+
+    transport.subscribe(keys.of("report") + "/*", on_report)
+    transport.watch_liveliness(keys.alive("*"), lively.changed)
+    transport.watch_liveliness(keys.ready("*"), ready.changed)
+    transport.declare_token(keys.alive("source"))
+    everyone = {str(i + 1) for i in range(n)}
+    ready.wait_for(everyone, setup.start_timeout, "the agents")
+    rec.events.append({"event": "agents_ready", "at": clock(), "robots": n})
+    reason = _lockstep(setup, transport, rec, meter, inbox, clock, stop)
+    running["on"] = False
+    if reason == "completed" and not got_all.wait(setup.timeout):
+        missing = sorted(set(range(1, n + 1)) - set(reports))
+        rec.events.append({"event": "reports_missing", "robots": missing})
+    rec.source = meter.report("source", setup.samples * config.period)
+    return reason
+
+
+def _lockstep(
+    setup: SupervisorSetup,
+    transport: Transport,
+    rec: Recording,
+    meter: Meter,
+    inbox: Inbox,
+    clock: Clock,
+    stop: threading.Event | None,
+) -> str:
+    config, keys = setup.config, setup.keys
+    n, model, dt = config.formation.n, config.model, config.period
+    sense = setup.sensing
+    rng = np.random.default_rng(sense.seed)
+    dm_read = any(robot_needs(config, i).path_velocity for i in range(n))
+    states = np.array(setup.initial, dtype=np.float64)
+    pose = np.full(3, np.nan)
+    for k in range(setup.samples):
+        if stop is not None and stop.is_set():
+            return "interrupted"
+        t = k * dt
+        m, dm, _ = config.path.jet(t)
+        path = np.concatenate([m, dm if dm_read else np.full(2, np.nan)])
+        transport.publish(keys.of("path"), pack("path", k, clock(), path))
+        meter.on_send("path", record_size("path"))
+        measured = _measure(config, states, sense, rng)
+        for i in range(n):
+            pose[: model.state_dim] = measured[i]
+            transport.publish(keys.of("pose", i + 1), pack("pose", k, clock(), pose))
+            meter.on_send("pose", record_size("pose"))
+        commands = np.empty((n, 2))
+        statuses = np.empty((n, 9))
+        for i in range(n):
+            commands[i] = inbox.take("cmd", i + 1, k, setup.timeout, "the supervisor")
+            statuses[i] = inbox.take("status", i + 1, k, setup.timeout, "the supervisor")
+        rec.states.append(states)
+        rec.measured.append(measured)
+        rec.commands.append(commands)
+        rec.statuses.append(statuses)
+        if k < setup.samples - 1:
+            states = model.step(states, commands, dt)
+            if not np.isfinite(states).all():
+                bad = int(np.flatnonzero(~np.isfinite(states).all(axis=1))[0]) + 1
+                raise TransportError(f"robot {bad}'s state is not finite at t = {t + dt:.3f} s")
+    return "completed"

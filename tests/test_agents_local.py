@@ -1,0 +1,113 @@
+"""Agents and supervisor in one process over the in-process transport: the lock-step run is
+the centralised sampled engine, sample for sample, and each law's traffic is what it needs."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+import pytest
+
+from formtrack.agents.agent import run_agent
+from formtrack.agents.record import recording_trajectory
+from formtrack.agents.setup import agent_setup, supervisor_setup
+from formtrack.agents.supervisor import Recording, run_supervisor
+from formtrack.agents.transport import LocalHub, key_matcher
+from formtrack.agents.wire import Keys
+from formtrack.scenario import load_scenario
+from formtrack.sim import simulate
+
+
+def _scenario(law: str, velocities: str, unicycle: bool = False, tree: bool = False) -> Any:
+    initial = [[0.2, -0.3], [1.9, 2.4], [3.1, 0.8], [2.2, 4.6]]
+    robots: dict[str, Any] = {"initial": initial}
+    if unicycle:
+        robots = {"model": "unicycle", "initial": [[*p, 0.3 * i] for i, p in enumerate(initial)]}
+    formation: dict[str, Any] = {"offsets": [[0.4, -1.1], [1.3, 0.2], [-0.7, -0.6]]}
+    if tree:
+        formation["parents"] = [4, 4, 1, None]
+    return load_scenario(
+        {
+            "robots": robots,
+            "formation": formation,
+            "path": {"type": "circle", "center": [3.0, 3.0], "radius": 1.3, "omega": 0.23},
+            "control": {"law": law, "velocities": velocities, "k": 1.7, "km": 0.9, "tau": 0.35},
+            "simulation": {"mode": "sampled", "dt": 0.05, "t_final": 2.0},
+            "sensing": {"quantization": 0.003},
+        }
+    )
+
+
+def _run(scenario: Any) -> tuple[Recording, Any]:
+    hub, keys = LocalHub(), Keys("test")
+    rec = Recording()
+    errors: list[BaseException] = []
+    reports: dict[int, Any] = {}
+
+    def agent(i: int) -> None:
+        try:
+            reports[i] = run_agent(agent_setup(scenario, i, keys), hub.transport())
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=agent, args=(i,)) for i in range(1, scenario.n_robots + 1)]
+    for th in threads:
+        th.start()
+    source = hub.transport()
+    try:
+        reason = run_supervisor(supervisor_setup(scenario, keys), source, rec)
+    finally:
+        source.close()
+    for th in threads:
+        th.join(10.0)
+    assert not errors, errors
+    assert reason == "completed"
+    return rec, recording_trajectory(supervisor_setup(scenario, keys).config, rec, {})
+
+
+LAWS = [
+    ("gamma1", "exact"),
+    ("gamma2", "exact"),
+    ("gamma1", "approximate"),
+    ("gamma2", "approximate"),
+]
+
+
+@pytest.mark.parametrize(("law", "velocities"), LAWS)
+@pytest.mark.parametrize("shape", ["chain-points", "tree-unicycles"])
+def test_lockstep_equals_the_sampled_engine(law: str, velocities: str, shape: str) -> None:
+    scenario = _scenario(law, velocities, unicycle="unicycles" in shape, tree="tree" in shape)
+    _, traj = _run(scenario)
+    ref = simulate(scenario)
+    np.testing.assert_allclose(traj.states, ref.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(traj.commands, ref.commands, rtol=0, atol=1e-9)
+    if velocities == "approximate":
+        np.testing.assert_allclose(traj.deltas, ref.deltas, rtol=0, atol=1e-9)
+    assert traj.integrals["e_norm"] == pytest.approx(ref.integrals["e_norm"], rel=1e-12)
+
+
+def test_each_law_receives_what_it_needs_and_nothing_else() -> None:
+    samples = 41
+    for law, velocities in LAWS:
+        rec, _ = _run(_scenario(law, velocities))
+        got = {r["robot"]: r for r in rec.reports.values()}
+        followers = (1, 2, 3)
+        for i in followers:
+            velocity = got[i]["received"]["velocity"]
+            path = got[i]["received"]["path"]
+            assert got[i]["received"]["pose"] == 2 * samples  # its own and its parent's
+            assert velocity == (samples if (law, velocities) == ("gamma2", "exact") else 0)
+            assert path == (samples if law == "gamma1" else 0)
+        # gamma2 exact: a robot someone follows publishes its velocity every sample
+        for i in (2, 3, 4):
+            want = samples if (law, velocities) == ("gamma2", "exact") else 0
+            assert got[i]["sent"]["velocity"] == want
+        assert got[4]["received"]["path"] == samples and got[4]["received"]["pose"] == samples
+        assert got[1]["sent"]["velocity"] == 0  # nobody follows R1
+
+
+def test_key_expressions_match_as_zenoh_does() -> None:
+    assert key_matcher("formtrack/f/pose/*").match("formtrack/f/pose/12")
+    assert not key_matcher("formtrack/f/pose/*").match("formtrack/f/pose/1/x")
+    assert key_matcher("formtrack/**").match("formtrack/f/pose/1")
