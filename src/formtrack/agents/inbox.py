@@ -163,6 +163,14 @@ class Liveliness:
         self._cond = threading.Condition()
         self.alive: set[str] = set()
         self.on_gone = on_gone
+        self.failure: str | None = None
+
+    def fail(self, reason: str) -> None:
+        """Wake :meth:`wait_for` with ``reason`` (the first reason stays)."""
+        with self._cond:
+            if self.failure is None:
+                self.failure = reason
+            self._cond.notify_all()
 
     def changed(self, key: str, alive: bool) -> None:
         """A transport liveliness callback."""
@@ -187,6 +195,8 @@ class Liveliness:
         deadline = time.monotonic() + timeout
         with self._cond:
             while not names <= self.alive:
+                if self.failure is not None:
+                    raise TransportError(self.failure)
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = ", ".join(sorted(names - self.alive))

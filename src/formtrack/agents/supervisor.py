@@ -80,6 +80,83 @@ def _measure(config: ControllerConfig, states: FloatArray, sensing: Sensing, rng
     return measure_points(states, sensing, rng)
 
 
+class Supervisor:
+    """The supervisor of one run; :meth:`abort` (from any thread) ends it with a reason.
+
+    Parameters
+    ----------
+    setup, transport : what to run, and through what
+    rec : filled sample by sample (what was recorded stays there when the run fails)
+    clock : the senders' time (s)
+    """
+
+    def __init__(
+        self, setup: SupervisorSetup, transport: Transport, rec: Recording, clock: Clock = time.time
+    ) -> None:
+        self.setup, self.transport, self.rec, self.clock = setup, transport, rec, clock
+        self.meter = Meter()
+        self.inbox = Inbox(self.meter, clock)
+        self.ready = Liveliness()
+        self.running = False
+
+    def abort(self, reason: str) -> None:
+        """End the run: every wait (for the agents, for a sample) raises ``reason``."""
+        self.inbox.fail(reason)
+        self.ready.fail(reason)
+
+    def run(self, stop: threading.Event | None = None) -> str:
+        """Run the world, the path and the pose sources in lock-step with the agents.
+
+        Parameters
+        ----------
+        stop : set from elsewhere (a signal) to end the run after the current sample
+
+        Returns
+        -------
+        str
+            The stop reason: ``"completed"`` or ``"interrupted"``.
+
+        Raises
+        ------
+        TransportError
+            An agent did not start, went away, or its sample did not come within the timeout
+            (or :meth:`abort` was called).
+        """
+        setup, transport, rec, keys = self.setup, self.transport, self.rec, self.setup.keys
+        n = setup.config.formation.n
+        lively = Liveliness(self._gone)
+        for kind in ("cmd", "status"):
+            transport.subscribe(keys.of(kind) + "/*", self.inbox.subscriber(kind, keys.robot_of))
+        got_all = threading.Event()
+
+        def on_report(key: str, payload: bytes) -> None:
+            rec.reports[keys.robot_of(key)] = json.loads(payload)
+            if len(rec.reports) == n:
+                got_all.set()
+
+        transport.subscribe(keys.of("report") + "/*", on_report)
+        transport.watch_liveliness(keys.alive("*"), lively.changed)
+        transport.watch_liveliness(keys.ready("*"), self.ready.changed)
+        transport.declare_token(keys.alive("source"))
+        self.running = True
+        self.ready.wait_for({str(i + 1) for i in range(n)}, setup.start_timeout, "the agents")
+        rec.events.append({"event": "agents_ready", "at": self.clock(), "robots": n})
+        try:
+            reason = _lockstep(setup, transport, rec, self.meter, self.inbox, self.clock, stop)
+        finally:
+            self.running = False
+        if reason == "completed" and not got_all.wait(setup.timeout):
+            missing = sorted(set(range(1, n + 1)) - set(rec.reports))
+            rec.events.append({"event": "reports_missing", "robots": missing})
+        rec.source = self.meter.report("source", setup.samples * setup.config.period)
+        return reason
+
+    def _gone(self, who: str) -> None:
+        if self.running and who.isdigit():
+            self.rec.events.append({"event": "agent_gone", "robot": int(who), "at": self.clock()})
+            self.abort(f"robot {who}'s agent went away (its liveliness token is gone)")
+
+
 def run_supervisor(
     setup: SupervisorSetup,
     transport: Transport,
@@ -87,61 +164,8 @@ def run_supervisor(
     clock: Clock = time.time,
     stop: threading.Event | None = None,
 ) -> str:
-    """Run the world, the path and the pose sources in lock-step with the agents.
-
-    Parameters
-    ----------
-    setup, transport : what to run, and through what
-    rec : filled sample by sample (what was recorded stays there when the run fails)
-    clock : the senders' time (s)
-    stop : set from elsewhere (a signal) to end the run after the current sample
-
-    Returns
-    -------
-    str
-        The stop reason: ``"completed"`` or ``"interrupted"``.
-
-    Raises
-    ------
-    TransportError
-        An agent did not start, went away, or its sample did not come within the timeout.
-    """
-    config, keys, n = setup.config, setup.keys, setup.config.formation.n
-    meter = Meter()
-    inbox = Inbox(meter, clock)
-    running = {"on": True}
-
-    def gone(who: str) -> None:
-        if running["on"] and who.isdigit():
-            rec.events.append({"event": "agent_gone", "robot": int(who), "at": clock()})
-            inbox.fail(f"robot {who}'s agent went away (its liveliness token is gone)")
-
-    lively = Liveliness(gone)
-    ready = Liveliness()
-    for kind in ("cmd", "status"):
-        transport.subscribe(keys.of(kind, None) + "/*", inbox.subscriber(kind, keys.robot_of))
-    reports: dict[int, dict[str, Any]] = rec.reports
-    got_all = threading.Event()
-
-    def on_report(key: str, payload: bytes) -> None:
-        reports[keys.robot_of(key)] = json.loads(payload)
-        if len(reports) == n:
-            got_all.set()
-
-    transport.subscribe(keys.of("report") + "/*", on_report)
-    transport.watch_liveliness(keys.alive("*"), lively.changed)
-    transport.watch_liveliness(keys.ready("*"), ready.changed)
-    transport.declare_token(keys.alive("source"))
-    everyone = {str(i + 1) for i in range(n)}
-    ready.wait_for(everyone, setup.start_timeout, "the agents")
-    rec.events.append({"event": "agents_ready", "at": clock(), "robots": n})
-    reason = _lockstep(setup, transport, rec, meter, inbox, clock, stop)
-    running["on"] = False
-    if reason == "completed" and not got_all.wait(setup.timeout):
-        missing = sorted(set(range(1, n + 1)) - set(reports))
-        rec.events.append({"event": "reports_missing", "robots": missing})
-    rec.source = meter.report("source", setup.samples * config.period)
-    return reason
+    """:meth:`Supervisor.run` of a new :class:`Supervisor`."""
+    return Supervisor(setup, transport, rec, clock).run(stop)
 
 
 def _lockstep(

@@ -8,7 +8,8 @@ on stderr and exit status 2, and nothing written.
 * :mod:`~formtrack.cli.run`: ``run``, ``scenarios``, ``validate``, ``animate``, ``reproduce``;
 * :mod:`~formtrack.cli.analyze`: ``analyze``;
 * :mod:`~formtrack.cli.sweep`: ``sweep``;
-* :mod:`~formtrack.cli.live`: ``live``, ``recover``, ``track``, ``calibrate``.
+* :mod:`~formtrack.cli.live`: ``live``, ``recover``, ``track``, ``calibrate``;
+* :mod:`~formtrack.cli.agents`: ``agent`` and ``live --decentralised``.
 
 Each command is a thin layer over a documented function of :mod:`formtrack.workflows`,
 :mod:`formtrack.analysis` or :mod:`formtrack.runtime`; heavy imports are lazy.
@@ -28,6 +29,7 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``formtrack``."""
+    from formtrack.cli.agents import add_agent_parser
     from formtrack.cli.analyze import add_analyze_parser
     from formtrack.cli.live import add_live_parsers
     from formtrack.cli.run import add_run_parsers
@@ -40,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_analyze_parser(sub)
     add_sweep_parser(sub)
     add_live_parsers(sub)
+    add_agent_parser(sub)
     return p
 
 

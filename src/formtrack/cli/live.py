@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack.cli._common import Parser, positive, run_command
+from formtrack.cli.agents import add_decentralised_options
 from formtrack.errors import FormtrackError
 
 
@@ -86,6 +87,10 @@ def write_live_run(result: Any) -> dict[str, Any]:
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
+    if args.decentralised:
+        from formtrack.cli.agents import run_decentralised
+
+        return run_decentralised(args)
     from formtrack.runtime.process import StartInterrupted, StopRequest, stop_on_signals
 
     # The stop signals are handled from the very start: one that arrives while the run is
@@ -381,6 +386,7 @@ def add_live_parsers(sub: Any) -> None:
         "an rtprio limit)",
     )
     lv.add_argument("--quiet", action="store_true")
+    add_decentralised_options(lv)
     lv.set_defaults(func=_cmd_live)
 
     rc = sub.add_parser(

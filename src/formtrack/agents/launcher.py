@@ -1,0 +1,214 @@
+"""A decentralised run on one machine: the supervisor here, one agent process per robot.
+
+:func:`launch` opens the supervisor's Zenoh session first (a port in use or an endpoint Zenoh
+refuses is one line before any agent starts), starts ``formtrack agent SCENARIO --robot i``
+for every robot (each listens on a loopback port of its own choosing and connects to the
+supervisor; Zenoh's gossip connects the agents to each other), runs the lock-step supervisor
+and collects every agent's report. However the run ends, the supervisor's session closes
+(the agents see its token go and leave) and an agent still running after a grace period is
+killed by its process id. Each agent's output goes to ``agents/agent-<i>.log`` in the run
+folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from formtrack._types import Trajectory
+from formtrack.agents.record import recording_trajectory
+from formtrack.agents.setup import supervisor_setup, transport_spec
+from formtrack.agents.supervisor import Recording, Supervisor
+from formtrack.agents.transport import Transport
+from formtrack.agents.wire import KINDS, Keys
+from formtrack.errors import FormtrackError, TransportError
+from formtrack.scenario import Scenario
+
+#: Tries at a free loopback port for the supervisor.
+ATTEMPTS = 5
+#: How long agents get to leave after the supervisor closed (s) before they are killed.
+GRACE = 5.0
+
+
+@dataclass
+class LaunchResult:
+    """What a decentralised run produced.
+
+    Parameters
+    ----------
+    trajectory : the run's record (None if no sample was completed)
+    communication : ``{"agents": [...], "source": {...}}``, the message counts
+    stop_reason : ``"completed"``, ``"interrupted"`` or the failure
+    error : the error to report, or None
+    events : the run's events, in order
+    """
+
+    trajectory: Trajectory | None
+    communication: dict[str, Any]
+    stop_reason: str
+    error: FormtrackError | None
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def local_endpoint(endpoint: str) -> str:
+    """Where an agent on this machine reaches a listening endpoint (``0.0.0.0`` -> loopback)."""
+    return endpoint.replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
+
+
+def _idle(robot: int) -> dict[str, Any]:
+    return {
+        "robot": robot,
+        "sent": dict.fromkeys(KINDS, 0),
+        "received": dict.fromkeys(KINDS, 0),
+        "bytes_sent": 0,
+        "bytes_received": 0,
+        "latency_ms": {"p50": None, "p99": None, "max": None},
+        "reported": False,
+    }
+
+
+def _watch(procs: list[subprocess.Popen[bytes]], sup: Supervisor, done: threading.Event) -> None:
+    """Abort the run when an agent process ends before the supervisor is done."""
+    while not done.wait(0.05):
+        for i, p in enumerate(procs):
+            rc = p.poll()
+            if rc is not None and not done.is_set():
+                sup.abort(
+                    f"robot {i + 1}'s agent exited with status {rc} (see agents/agent-{i + 1}.log)"
+                )
+                return
+
+
+@dataclass
+class SupervisorSession:
+    """The supervisor's open transport and the endpoints it listens on."""
+
+    transport: Transport
+    listen: list[str]
+
+
+def open_supervisor(scenario: Scenario) -> SupervisorSession:
+    """The supervisor's Zenoh session: ``transport.listen`` (default a free loopback port).
+
+    Raises
+    ------
+    TransportError
+        It cannot open (a port in use, an endpoint Zenoh refuses): one line, nothing started.
+    """
+    from formtrack.agents.zenoh_link import ZenohTransport
+
+    spec = transport_spec(scenario)
+
+    def session(listen: list[str]) -> SupervisorSession:
+        what = "the supervisor"
+        return SupervisorSession(
+            ZenohTransport(spec.mode, listen, spec.connect, spec.scouting, what), listen
+        )
+
+    if spec.listen:
+        return session(list(spec.listen))
+    # A port of our choosing: another program (an agent's own port 0) may take it between the
+    # probe and the bind, so a few tries.
+    for _ in range(ATTEMPTS - 1):
+        with contextlib.suppress(TransportError):
+            return session([f"tcp/127.0.0.1:{free_port()}"])
+    return session([f"tcp/127.0.0.1:{free_port()}"])
+
+
+def launch(
+    scenario: Scenario,
+    scenario_file: Path,
+    folder: Path,
+    keys: Keys,
+    session: SupervisorSession,
+    duration: float | None = None,
+    stop: threading.Event | None = None,
+) -> LaunchResult:
+    """Run ``scenario`` decentralised: one agent process per robot, lock-step.
+
+    Parameters
+    ----------
+    scenario : the validated scenario
+    scenario_file : its file as the agents load it (the run folder's ``scenario.yaml``)
+    folder : the run folder (``agents/`` gets the agents' logs)
+    keys : the fleet's keys
+    session : the supervisor's session (:func:`open_supervisor`); closed at the end
+    duration : run time (s), default ``simulation.t_final``
+    stop : set (by a signal) to end the run after the current sample
+    """
+    transport, listen = session.transport, session.listen
+    setup = supervisor_setup(scenario, keys, duration)
+    rec = Recording()
+    sup = Supervisor(setup, transport, rec)
+    logs_dir = folder / "agents"
+    logs_dir.mkdir(parents=True, exist_ok=True)
+    connect = [local_endpoint(e) for e in listen]
+    procs: list[subprocess.Popen[bytes]] = []
+    logs: list[IO[bytes]] = []
+    done = threading.Event()
+    reason, error = "completed", None
+    rec.events.append({"event": "start", "at": time.time(), "robots": scenario.n_robots})
+    try:
+        for i in range(1, scenario.n_robots + 1):
+            logs.append(open(logs_dir / f"agent-{i}.log", "wb"))  # noqa: SIM115 - closed below
+            cmd = [sys.executable, "-m", "formtrack", "agent", str(scenario_file)]
+            cmd += ["--robot", str(i), "--fleet", keys.fleet, "--listen", "tcp/127.0.0.1:0"]
+            cmd += [a for e in connect for a in ("--connect", e)]
+            if duration is not None:
+                cmd += ["--duration", repr(duration)]
+            procs.append(
+                subprocess.Popen(cmd, stdout=logs[-1], stderr=subprocess.STDOUT, env=_env())
+            )
+        threading.Thread(target=_watch, args=(procs, sup, done), daemon=True).start()
+        reason = sup.run(stop)
+    except TransportError as exc:
+        reason, error = str(exc), exc
+    finally:
+        done.set()
+        transport.close()
+        _reap(procs, rec)
+        for log in logs:
+            log.close()
+    rec.events.append({"event": "stop", "at": time.time(), "reason": reason})
+    agents = [rec.reports.get(i, _idle(i)) for i in range(1, scenario.n_robots + 1)]
+    meta = {"scenario": scenario.name, "mode": "decentralised", "timing": "lockstep"}
+    traj = recording_trajectory(setup.config, rec, meta)
+    communication = {"agents": agents, "source": rec.source}
+    return LaunchResult(traj, communication, reason, error, rec.events)
+
+
+def _env() -> dict[str, str]:
+    """The agents' environment: this one, with this formtrack first on the path."""
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
+def _reap(procs: list[subprocess.Popen[bytes]], rec: Recording) -> None:
+    """Wait for the agents to leave; kill (by pid) those still running after the grace."""
+    deadline = time.monotonic() + GRACE
+    for i, p in enumerate(procs):
+        try:
+            p.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            rec.events.append({"event": "agent_killed", "robot": i + 1, "at": time.time()})
+        if p.returncode not in (0, None):
+            rec.events.append({"event": "agent_exit", "robot": i + 1, "status": p.returncode})

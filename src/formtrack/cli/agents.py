@@ -1,0 +1,183 @@
+"""The decentralised commands: ``formtrack agent`` and ``formtrack live --decentralised``.
+
+``cli.build_parser`` calls :func:`add_agent_parser`; ``formtrack live --decentralised``
+(:mod:`formtrack.cli.live`) calls :func:`run_decentralised`. Zenoh is imported inside the
+commands; every user error is one line and exit status 2, before any robot moves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import threading
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from formtrack.cli._common import positive
+from formtrack.errors import ScenarioError
+
+
+def _fleet(args: argparse.Namespace, scenario: Any) -> Any:
+    from formtrack.agents.wire import Keys
+
+    if args.fleet is not None:
+        return Keys(args.fleet)
+    name = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name or "fleet").strip("-")[:64]
+    return Keys(name or "fleet")
+
+
+def _endpoints(flag: str, given: list[str] | None, listening: bool) -> list[str] | None:
+    from formtrack.scenario.transport import endpoint_problem
+
+    for text in given or []:
+        problem = endpoint_problem(text, listening)
+        if problem is not None:
+            raise ScenarioError(f"{flag} {problem}, got {text!r}")
+    return given
+
+
+def _cmd_agent(args: argparse.Namespace) -> int:
+    from formtrack.agents.agent import run_agent
+    from formtrack.agents.setup import agent_setup, check_decentralised, transport_spec
+    from formtrack.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    check_decentralised(scenario, args.timing)
+    keys = _fleet(args, scenario)
+    setup = agent_setup(scenario, args.robot, keys, args.duration)
+    spec = transport_spec(scenario)
+    listen = _endpoints("--listen", args.listen, True) or spec.listen
+    connect = _endpoints("--connect", args.connect, False) or spec.connect
+    from formtrack.agents.zenoh_link import ZenohTransport
+
+    transport = ZenohTransport(args.mode or spec.mode, listen, connect, spec.scouting, setup.name)
+    try:
+        report = run_agent(setup, transport)
+    finally:
+        transport.close()
+    if not args.quiet:
+        print(json.dumps(report))
+    return 0
+
+
+def _new_folder(out: Path | None, name: str) -> Path:
+    from formtrack.files import hold_folder
+
+    if out is None:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"decentralised-{name}-{stamp}"
+    hold_folder(out, refusal="exists and is not an empty folder; a live log is never overwritten")
+    return out
+
+
+def run_decentralised(args: argparse.Namespace) -> int:
+    """``formtrack live SCENARIO --decentralised``: the supervisor, one agent process per
+    robot, and a normal run folder (``trajectory.csv``, ``metrics.json`` with
+    ``communication``, ``events.jsonl``, ``agents/agent-<i>.log``)."""
+    from formtrack.agents.launcher import launch, open_supervisor
+    from formtrack.agents.setup import check_decentralised
+    from formtrack.files import atomic_write_text, check_writable
+    from formtrack.scenario import load_scenario
+
+    if args.emulate:
+        raise ScenarioError(
+            "--decentralised --emulate is not built yet (the agents drive simulated robots); "
+            "leave out --emulate"
+        )
+    scenario = load_scenario(args.scenario)
+    check_decentralised(scenario, args.timing)
+    keys = _fleet(args, scenario)
+    session = open_supervisor(scenario)  # a port in use: one line, before any folder
+    try:
+        folder = _new_folder(args.out, keys.fleet)
+        check_writable(folder, what="--out")
+        folder.mkdir(parents=True, exist_ok=True)
+        scenario_file = folder / "scenario.yaml"
+        atomic_write_text(scenario_file, scenario.to_yaml())
+    except BaseException:
+        session.transport.close()
+        raise
+    result = launch(
+        scenario, scenario_file, folder, keys, session, args.duration, threading.Event()
+    )
+    metrics = _write_run(result, folder)
+    if not args.quiet:
+        print(_summary(metrics, folder))
+    if result.error is not None:
+        raise result.error
+    return 0
+
+
+def _write_run(result: Any, folder: Path) -> dict[str, Any]:
+    from formtrack.files import atomic_write_text
+    from formtrack.metrics import compute_metrics
+    from formtrack.workflows.records import (
+        METRICS_FILE,
+        TRAJECTORY_FILE,
+        write_json,
+        write_trajectory_csv,
+    )
+
+    traj = result.trajectory
+    metrics: dict[str, Any] = {}
+    if traj is not None and traj.t.shape[0] > 1:
+        metrics = compute_metrics(traj).to_dict()
+    if traj is not None:
+        write_trajectory_csv(traj, folder / TRAJECTORY_FILE)
+        metrics |= {k: traj.metadata.get(k) for k in ("scenario", "law", "mode", "timing")}
+    metrics |= {
+        "engine": "decentralised",
+        "stop_reason": result.stop_reason,
+        "communication": result.communication,
+    }
+    write_json(metrics, folder / METRICS_FILE)
+    lines = "".join(json.dumps(e) + "\n" for e in result.events)
+    atomic_write_text(folder / "events.jsonl", lines)
+    return metrics
+
+
+def _summary(metrics: dict[str, Any], folder: Path) -> str:
+    agents = metrics["communication"]["agents"]
+    sent = sum(sum(a["sent"].values()) for a in agents)
+    got = sum(sum(a["received"].values()) for a in agents)
+    rows = [
+        ("stop_reason", str(metrics["stop_reason"])),
+        ("agents", f"{len(agents)} ({sent} messages sent, {got} received)"),
+        ("e_tilde", f"{metrics['e_tilde']:.6g}" if "e_tilde" in metrics else "-"),
+        ("wrote", str(folder)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
+    """``--decentralised``, ``--timing`` and ``--fleet`` of ``formtrack live``."""
+    parser.add_argument(
+        "--decentralised",
+        action="store_true",
+        help="one agent process per robot over Zenoh (docs/decentralised.md)",
+    )
+    parser.add_argument(
+        "--timing",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="lockstep: each sample when its inputs arrived (realtime: not built yet)",
+    )
+    parser.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
+
+
+def add_agent_parser(sub: Any) -> None:
+    """Add ``agent`` to the ``formtrack`` sub-parsers."""
+    ag = sub.add_parser("agent", help="run robot I's agent of a decentralised run")
+    ag.add_argument("scenario", help="scenario YAML file or preset name")
+    ag.add_argument("--robot", type=int, required=True, metavar="I", help="robot number 1..n")
+    ag.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
+    ag.add_argument("--listen", action="append", metavar="ENDPOINT", help="e.g. tcp/0.0.0.0:7447")
+    ag.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/host:7447")
+    ag.add_argument("--mode", choices=["peer", "client"], default=None)
+    ag.add_argument("--duration", type=positive, default=None, help="seconds (default t_final)")
+    ag.add_argument("--timing", choices=["lockstep", "realtime"], default="lockstep")
+    ag.add_argument("--quiet", action="store_true")
+    ag.set_defaults(func=_cmd_agent)

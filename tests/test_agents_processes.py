@@ -1,0 +1,204 @@
+"""Decentralised runs with every agent its own process, over Zenoh on loopback: lock-step
+equals the centralised sampled engine, message budgets hold, the run folder is complete and
+bad transport configuration is one line before anything starts."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from formtrack.cli import main
+from formtrack.files.yaml12 import dump_yaml
+from formtrack.scenario import load_scenario
+from formtrack.sim import simulate
+from formtrack.workflows.records import read_trajectory_csv
+
+pytest.importorskip("zenoh")
+
+from formtrack.agents.launcher import launch, open_supervisor
+from formtrack.agents.wire import Keys
+
+LAWS = [
+    ("gamma1", "exact"),
+    ("gamma2", "exact"),
+    ("gamma1", "approximate"),
+    ("gamma2", "approximate"),
+]
+DT, T_FINAL = 0.05, 1.0
+SAMPLES = round(T_FINAL / DT) + 1
+
+
+def _spec(law: str, velocities: str, port: int | None = None) -> dict[str, Any]:
+    spec: dict[str, Any] = {
+        "name": f"{law}-{velocities}",
+        "robots": {"initial": [[-1.0, 3.0], [2.0, 2.0], [2.0, 5.0]]},
+        "formation": {"offsets": [[0.0, -4.0], [-3.0, 2.0]]},
+        "path": {"type": "circle", "center": [3.0, 3.0], "radius": 1.0, "omega": 0.2},
+        "control": {"law": law, "velocities": velocities, "k": 1.7, "km": 0.9, "tau": 0.35},
+        "simulation": {"mode": "sampled", "dt": DT, "t_final": T_FINAL},
+        "transport": {"timeout": 20.0},
+    }
+    if port is not None:
+        spec["transport"]["listen"] = [f"tcp/127.0.0.1:{port}"]
+    return spec
+
+
+class Run:
+    """One decentralised run: its scenario, record, message counts and stop reason."""
+
+    def __init__(self, scenario: Any, traj: Any, communication: Any, reason: str) -> None:
+        self.scenario, self.traj, self.reason = scenario, traj, reason
+        self.communication = communication
+
+
+def _launch(spec: dict[str, Any], folder: Path) -> Run:
+    scenario = load_scenario(spec)
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    keys = Keys(str(spec["name"]))
+    result = launch(scenario, path, folder, keys, open_supervisor(scenario))
+    assert result.error is None, result.stop_reason
+    return Run(scenario, result.trajectory, result.communication, result.stop_reason)
+
+
+def _cli(spec: dict[str, Any], folder: Path) -> Run:
+    """The same through ``formtrack live --decentralised``, read back from its run folder."""
+    file = folder / "s.yaml"
+    file.write_text(dump_yaml(spec, sort_keys=False))
+    out = folder / "run"
+    argv = ["live", str(file), "--decentralised", "--timing", "lockstep", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    traj = read_trajectory_csv(out / "trajectory.csv")
+    return Run(load_scenario(spec), traj, metrics["communication"], metrics["stop_reason"])
+
+
+#: The run that goes through the command line (and leaves its folder for the checks below).
+CLI_RUN = ("gamma2", "approximate")
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]:
+    """The four laws, each a fleet of three agent processes, run at the same time (each fleet
+    on its own keys and port: they share nothing but the machine); one through the CLI."""
+    out: dict[tuple[str, str], Run] = {}
+    errors: list[BaseException] = []
+
+    def one(law: str, velocities: str) -> None:
+        folder = tmp_path_factory.mktemp(f"{law}-{velocities}")
+        try:
+            run = _cli if (law, velocities) == CLI_RUN else _launch
+            out[(law, velocities)] = run(_spec(law, velocities), folder)
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=one, args=lv) for lv in LAWS]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(120.0)
+    assert not errors, errors
+    return out
+
+
+@pytest.mark.parametrize(("law", "velocities"), LAWS)
+def test_lockstep_processes_equal_the_sampled_engine(
+    runs: dict[tuple[str, str], Run], law: str, velocities: str
+) -> None:
+    run = runs[(law, velocities)]
+    assert run.reason == "completed"
+    ref = simulate(run.scenario)
+    assert run.traj.t.shape == ref.t.shape == (SAMPLES,)
+    np.testing.assert_allclose(run.traj.states, ref.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.traj.commands, ref.commands, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(("law", "velocities"), LAWS)
+def test_message_budgets(runs: dict[tuple[str, str], Run], law: str, velocities: str) -> None:
+    agents = {a["robot"]: a for a in runs[(law, velocities)].communication["agents"]}
+    exact2 = (law, velocities) == ("gamma2", "exact")
+    for i in (1, 2):  # followers
+        assert agents[i]["received"]["velocity"] == (SAMPLES if exact2 else 0)
+        assert agents[i]["received"]["path"] == (SAMPLES if law == "gamma1" else 0)
+        assert agents[i]["received"]["pose"] == 2 * SAMPLES
+    for i in (2, 3):  # robots someone follows: a gamma2 (exact) parent publishes every sample
+        assert agents[i]["sent"]["velocity"] == (SAMPLES if exact2 else 0)
+    assert agents[3]["received"] == {
+        "pose": SAMPLES, "velocity": 0, "path": SAMPLES, "cmd": 0, "status": 0
+    }  # fmt: skip
+    for a in agents.values():
+        assert a["sent"]["cmd"] == a["sent"]["status"] == SAMPLES
+        assert set(a["latency_ms"]) == {"p50", "p99", "max"}
+        assert a["latency_ms"]["max"] is not None
+        assert a["bytes_sent"] == SAMPLES * (32 + 88 + (32 if a["sent"]["velocity"] else 0))
+
+
+def test_the_cli_writes_a_normal_run_folder(
+    runs: dict[tuple[str, str], Run], tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    out = next(tmp_path_factory.getbasetemp().glob("gamma2-approximate*")) / "run"
+    names = {p.name for p in out.iterdir()}
+    assert {"trajectory.csv", "metrics.json", "events.jsonl", "scenario.yaml", "agents"} <= names
+    assert sorted(p.name for p in (out / "agents").iterdir()) == [
+        "agent-1.log", "agent-2.log", "agent-3.log"
+    ]  # fmt: skip
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["engine"] == "decentralised" and metrics["stop_reason"] == "completed"
+    assert [a["robot"] for a in metrics["communication"]["agents"]] == [1, 2, 3]
+    ref = simulate(runs[CLI_RUN].scenario)
+    assert metrics["e_tilde"] == pytest.approx(float(ref.integrals["e_norm"]), rel=1e-9)
+    events = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
+    assert events == ["start", "agents_ready", "stop"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_port_in_use_is_one_line_before_anything_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        file = tmp_path / "s.yaml"
+        file.write_text(dump_yaml(_spec("gamma1", "exact", port), sort_keys=False))
+        out = tmp_path / "run"
+        status = main(["live", str(file), "--decentralised", "--out", str(out)])
+        assert status == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Address already in use" in err
+        assert err.startswith("formtrack: error: the supervisor: cannot open the Zenoh session")
+        assert not out.exists()
+        status = main(["agent", str(file), "--robot", "1", "--listen", f"tcp/127.0.0.1:{port}"])
+        assert status == 2
+        assert capsys.readouterr().err.startswith("formtrack: error: robot 1's agent: cannot open")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--robot", "4"], r"--robot must be 1\.\.3 \(the scenario's robots\), got 4"),
+        (["--robot", "1", "--connect", "tcp/x"], r"--connect must give tcp/<host>:<port>"),
+        (["--robot", "1", "--fleet", "a/b"], r"--fleet must be 1-64 letters"),
+        (["--robot", "1", "--timing", "realtime"], r"--timing realtime is not built yet"),
+    ],
+)
+def test_bad_agent_options_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    file = tmp_path / "s.yaml"
+    file.write_text(dump_yaml(_spec("gamma1", "exact"), sort_keys=False))
+    assert main(["agent", str(file), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert __import__("re").search(message, err), err
