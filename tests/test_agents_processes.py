@@ -5,6 +5,8 @@ bad transport configuration is one line before anything starts."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import threading
 from pathlib import Path
@@ -14,6 +16,7 @@ import numpy as np
 import pytest
 
 from formtrack.cli import main
+from formtrack.errors import TransportError
 from formtrack.files.yaml12 import dump_yaml
 from formtrack.scenario import load_scenario
 from formtrack.sim import simulate
@@ -81,24 +84,65 @@ def _cli(spec: dict[str, Any], folder: Path) -> Run:
 
 #: The run that goes through the command line (and leaves its folder for the checks below).
 CLI_RUN = ("gamma2", "approximate")
+#: Experiment 3 (unicycles, 3 mm camera grid, Create wheel limits and mm/s commands), cut short.
+EXP3_DURATION = 0.4
+
+
+def _exp3(folder: Path) -> Run:
+    scenario = load_scenario("paper-exp3-sampled")
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    session = open_supervisor(scenario)
+    result = launch(scenario, path, folder, Keys("exp3"), session, EXP3_DURATION)
+    assert result.error is None, result.stop_reason
+    short = scenario.to_dict()
+    short["simulation"]["t_final"] = EXP3_DURATION
+    return Run(load_scenario(short), result.trajectory, result.communication, result.stop_reason)
+
+
+def _killed(folder: Path) -> Any:
+    """A long gamma2 (exact) run whose robot 2 agent is SIGKILLed at sample 10."""
+    spec = _spec("gamma2", "exact")
+    spec["name"], spec["simulation"]["t_final"] = "killed", 1000.0
+    scenario = load_scenario(spec)
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    pids: list[int] = []
+
+    def kill(k: int) -> None:
+        if k == 10:
+            os.kill(pids[1], signal.SIGKILL)
+
+    return launch(
+        scenario, path, folder, Keys("killed"), open_supervisor(scenario),
+        on_started=pids.extend, on_sample=kill,
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]:
     """The four laws, each a fleet of three agent processes, run at the same time (each fleet
     on its own keys and port: they share nothing but the machine); one through the CLI."""
-    out: dict[tuple[str, str], Run] = {}
+    out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
 
+    everything = [*LAWS, ("exp3", ""), ("killed", "")]
+    folders = {lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for lv in everything}
+
     def one(law: str, velocities: str) -> None:
-        folder = tmp_path_factory.mktemp(f"{law}-{velocities}")
+        folder = folders[(law, velocities)]
         try:
-            run = _cli if (law, velocities) == CLI_RUN else _launch
-            out[(law, velocities)] = run(_spec(law, velocities), folder)
+            if law == "exp3":
+                out[(law, velocities)] = _exp3(folder)
+            elif law == "killed":
+                out[(law, velocities)] = _killed(folder)
+            else:
+                run = _cli if (law, velocities) == CLI_RUN else _launch
+                out[(law, velocities)] = run(_spec(law, velocities), folder)
         except BaseException as exc:
             errors.append(exc)
 
-    threads = [threading.Thread(target=one, args=lv) for lv in LAWS]
+    threads = [threading.Thread(target=one, args=lv) for lv in everything]
     for th in threads:
         th.start()
     for th in threads:
@@ -154,7 +198,7 @@ def test_the_cli_writes_a_normal_run_folder(
     ref = simulate(runs[CLI_RUN].scenario)
     assert metrics["e_tilde"] == pytest.approx(float(ref.integrals["e_norm"]), rel=1e-9)
     events = [json.loads(line)["event"] for line in (out / "events.jsonl").read_text().splitlines()]
-    assert events == ["start", "agents_ready", "stop"]
+    assert events == ["start", "agents_started", "agents_ready", "stop"]
 
 
 def _free_port() -> int:
@@ -202,3 +246,24 @@ def test_bad_agent_options_are_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert __import__("re").search(message, err), err
+
+
+def test_unicycles_of_experiment_3_equal_the_sampled_engine(runs: dict[Any, Any]) -> None:
+    run = runs[("exp3", "")]
+    ref = simulate(run.scenario)
+    assert run.traj.t.shape == ref.t.shape == (round(EXP3_DURATION / 0.008) + 1,)
+    np.testing.assert_allclose(run.traj.states, ref.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.traj.commands, ref.commands, rtol=0, atol=1e-9)
+
+
+def test_a_killed_agent_stops_the_run_and_is_named(runs: dict[Any, Any]) -> None:
+    result = runs[("killed", "")]
+    assert isinstance(result.error, TransportError)
+    assert "robot 2's agent" in result.stop_reason
+    assert result.trajectory is not None and 11 <= result.trajectory.t.shape[0] < 20001
+    events = [e["event"] for e in result.events]
+    assert events[-1] == "stop" and "agent_killed" not in events  # the others left by themselves
+    exits = {e["robot"]: e["status"] for e in result.events if e["event"] == "agent_exit"}
+    assert exits[2] == -signal.SIGKILL
+    reports = {a["robot"]: a for a in result.communication["agents"]}
+    assert reports[2]["reported"] is False

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -138,6 +139,8 @@ def launch(
     session: SupervisorSession,
     duration: float | None = None,
     stop: threading.Event | None = None,
+    on_started: Callable[[list[int]], None] | None = None,
+    on_sample: Callable[[int], None] | None = None,
 ) -> LaunchResult:
     """Run ``scenario`` decentralised: one agent process per robot, lock-step.
 
@@ -150,6 +153,8 @@ def launch(
     session : the supervisor's session (:func:`open_supervisor`); closed at the end
     duration : run time (s), default ``simulation.t_final``
     stop : set (by a signal) to end the run after the current sample
+    on_started : called with the agents' process ids (robot order) once they are started
+    on_sample : called with k after each sample
     """
     transport, listen = session.transport, session.listen
     setup = supervisor_setup(scenario, keys, duration)
@@ -174,8 +179,11 @@ def launch(
             procs.append(
                 subprocess.Popen(cmd, stdout=logs[-1], stderr=subprocess.STDOUT, env=_env())
             )
+        rec.events.append({"event": "agents_started", "pids": [p.pid for p in procs]})
+        if on_started is not None:
+            on_started([p.pid for p in procs])
         threading.Thread(target=_watch, args=(procs, sup, done), daemon=True).start()
-        reason = sup.run(stop)
+        reason = sup.run(stop, on_sample)
     except TransportError as exc:
         reason, error = str(exc), exc
     finally:

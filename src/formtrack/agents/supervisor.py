@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -104,12 +105,15 @@ class Supervisor:
         self.inbox.fail(reason)
         self.ready.fail(reason)
 
-    def run(self, stop: threading.Event | None = None) -> str:
+    def run(
+        self, stop: threading.Event | None = None, on_sample: Callable[[int], None] | None = None
+    ) -> str:
         """Run the world, the path and the pose sources in lock-step with the agents.
 
         Parameters
         ----------
         stop : set from elsewhere (a signal) to end the run after the current sample
+        on_sample : called with k after sample k is recorded
 
         Returns
         -------
@@ -142,7 +146,7 @@ class Supervisor:
         self.ready.wait_for({str(i + 1) for i in range(n)}, setup.start_timeout, "the agents")
         rec.events.append({"event": "agents_ready", "at": self.clock(), "robots": n})
         try:
-            reason = _lockstep(setup, transport, rec, self.meter, self.inbox, self.clock, stop)
+            reason = _lockstep(self, stop, on_sample)
         finally:
             self.running = False
         if reason == "completed" and not got_all.wait(setup.timeout):
@@ -169,14 +173,10 @@ def run_supervisor(
 
 
 def _lockstep(
-    setup: SupervisorSetup,
-    transport: Transport,
-    rec: Recording,
-    meter: Meter,
-    inbox: Inbox,
-    clock: Clock,
-    stop: threading.Event | None,
+    sup: Supervisor, stop: threading.Event | None, on_sample: Callable[[int], None] | None
 ) -> str:
+    setup, transport, rec, meter = sup.setup, sup.transport, sup.rec, sup.meter
+    inbox, clock = sup.inbox, sup.clock
     config, keys = setup.config, setup.keys
     n, model, dt = config.formation.n, config.model, config.period
     sense = setup.sensing
@@ -206,6 +206,8 @@ def _lockstep(
         rec.measured.append(measured)
         rec.commands.append(commands)
         rec.statuses.append(statuses)
+        if on_sample is not None:
+            on_sample(k)
         if k < setup.samples - 1:
             states = model.step(states, commands, dt)
             if not np.isfinite(states).all():
