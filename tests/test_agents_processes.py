@@ -100,6 +100,23 @@ def _exp3(folder: Path) -> Run:
     return Run(load_scenario(short), result.trajectory, result.communication, result.stop_reason)
 
 
+def _stopped(folder: Path) -> Any:
+    """A long run whose stop request (what SIGINT sets) comes after sample 10."""
+    spec = _spec("gamma1", "approximate")
+    spec["name"], spec["simulation"]["t_final"] = "stopped", 1000.0
+    scenario = load_scenario(spec)
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    stop = threading.Event()
+
+    def request(k: int) -> None:
+        if k == 10:
+            stop.set()
+
+    session = open_supervisor(scenario)
+    return launch(scenario, path, folder, Keys("stopped"), session, None, stop, None, request)
+
+
 def _killed(folder: Path) -> Any:
     """A long gamma2 (exact) run whose robot 2 agent is SIGKILLed at sample 10."""
     spec = _spec("gamma2", "exact")
@@ -126,7 +143,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
     out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
 
-    everything = [*LAWS, ("exp3", ""), ("killed", "")]
+    everything = [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", "")]
     folders = {lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for lv in everything}
 
     def one(law: str, velocities: str) -> None:
@@ -136,6 +153,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
                 out[(law, velocities)] = _exp3(folder)
             elif law == "killed":
                 out[(law, velocities)] = _killed(folder)
+            elif law == "stopped":
+                out[(law, velocities)] = _stopped(folder)
             else:
                 run = _cli if (law, velocities) == CLI_RUN else _launch
                 out[(law, velocities)] = run(_spec(law, velocities), folder)
@@ -267,3 +286,11 @@ def test_a_killed_agent_stops_the_run_and_is_named(runs: dict[Any, Any]) -> None
     assert exits[2] == -signal.SIGKILL
     reports = {a["robot"]: a for a in result.communication["agents"]}
     assert reports[2]["reported"] is False
+
+
+def test_a_stop_request_ends_the_run_after_the_sample(runs: dict[Any, Any]) -> None:
+    result = runs[("stopped", "")]
+    assert result.stop_reason in ("interrupted", "interrupted (a stop signal)")
+    assert result.trajectory is not None and result.trajectory.t.shape[0] in (11, 12)
+    events = [e["event"] for e in result.events]
+    assert "agent_killed" not in events and events[-1] == "stop"

@@ -139,11 +139,9 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
         The supervisor or a peer did not appear, went away, or an input did not arrive
         within the timeout (the agent publishes no command after that).
     """
-    config, i, keys = setup.config, setup.robot, setup.keys
-    me = i + 1
+    keys, me = setup.keys, setup.robot + 1
     meter = Meter()
     inbox = Inbox(meter, clock)
-    needs = robot_needs(config, i)
     watched = _peers(setup)
 
     def gone(who: str) -> None:
@@ -152,6 +150,27 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
             inbox.fail(f"{setup.name}: {what} went away (its liveliness token is gone)")
 
     lively = Liveliness(gone)
+    try:
+        return _run(setup, transport, inbox, lively, meter, clock)
+    except TransportError as exc:
+        # Said before the session closes, so the supervisor hears the cause before it sees
+        # this agent's token go (a follower that lost its parent names the parent).
+        transport.publish(keys.of("failure", me), str(exc).encode())
+        raise
+
+
+def _run(
+    setup: AgentSetup,
+    transport: Transport,
+    inbox: Inbox,
+    lively: Liveliness,
+    meter: Meter,
+    clock: Clock,
+) -> dict[str, Any]:
+    config, i, keys = setup.config, setup.robot, setup.keys
+    me = i + 1
+    needs = robot_needs(config, i)
+    watched = _peers(setup)
     _subscribe(setup, transport, inbox)
     transport.watch_liveliness(keys.alive("*"), lively.changed)
     transport.declare_token(keys.alive(me))
@@ -172,7 +191,7 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
         out.send(keys.of("cmd", me), "cmd", k, result.command)
         out.send(keys.of("status", me), "status", k, _status(result))
     report = meter.report(me, setup.samples * config.period)
-    watched.clear()  # done: who goes now is no failure
+    lively.on_gone = None  # done: who goes now is no failure
     transport.publish(keys.of("report", me), json.dumps(report).encode())
     # The supervisor ends the run once it has every report; leaving before could lose ours.
     lively.wait_gone("source", START_TIMEOUT)

@@ -83,9 +83,18 @@ def _idle(robot: int) -> dict[str, Any]:
     }
 
 
-def _watch(procs: list[subprocess.Popen[bytes]], sup: Supervisor, done: threading.Event) -> None:
-    """Abort the run when an agent process ends before the supervisor is done."""
+def _watch(
+    procs: list[subprocess.Popen[bytes]],
+    sup: Supervisor,
+    done: threading.Event,
+    stop: threading.Event | None,
+) -> None:
+    """Abort the run when an agent process ends before the supervisor is done, or on a stop
+    request (which also ends a wait for the agents to start)."""
     while not done.wait(0.05):
+        if stop is not None and stop.is_set():
+            sup.abort("interrupted (a stop signal)")
+            return
         for i, p in enumerate(procs):
             rc = p.poll()
             if rc is not None and not done.is_set():
@@ -177,12 +186,20 @@ def launch(
             if duration is not None:
                 cmd += ["--duration", repr(duration)]
             procs.append(
-                subprocess.Popen(cmd, stdout=logs[-1], stderr=subprocess.STDOUT, env=_env())
+                # A session of their own: a Ctrl-C in the terminal reaches the launcher only,
+                # which ends the run; the agents leave when the supervisor's token goes.
+                subprocess.Popen(
+                    cmd,
+                    stdout=logs[-1],
+                    stderr=subprocess.STDOUT,
+                    env=_env(),
+                    start_new_session=True,
+                )
             )
         rec.events.append({"event": "agents_started", "pids": [p.pid for p in procs]})
         if on_started is not None:
             on_started([p.pid for p in procs])
-        threading.Thread(target=_watch, args=(procs, sup, done), daemon=True).start()
+        threading.Thread(target=_watch, args=(procs, sup, done, stop), daemon=True).start()
         reason = sup.run(stop, on_sample)
     except TransportError as exc:
         reason, error = str(exc), exc

@@ -139,6 +139,7 @@ class Supervisor:
                 got_all.set()
 
         transport.subscribe(keys.of("report") + "/*", on_report)
+        transport.subscribe(keys.of("failure") + "/*", self._failed)
         transport.watch_liveliness(keys.alive("*"), lively.changed)
         transport.watch_liveliness(keys.ready("*"), self.ready.changed)
         transport.declare_token(keys.alive("source"))
@@ -154,6 +155,12 @@ class Supervisor:
             rec.events.append({"event": "reports_missing", "robots": missing})
         rec.source = self.meter.report("source", setup.samples * setup.config.period)
         return reason
+
+    def _failed(self, key: str, payload: bytes) -> None:
+        robot = self.setup.keys.robot_of(key)
+        reason = payload.decode(errors="replace")
+        self.rec.events.append({"event": "agent_failed", "robot": robot, "reason": reason})
+        self.abort(reason)
 
     def _gone(self, who: str) -> None:
         if self.running and who.isdigit():

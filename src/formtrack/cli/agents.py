@@ -8,9 +8,12 @@ commands; every user error is one line and exit status 2, before any robot moves
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
+import signal
 import threading
+from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -99,15 +102,38 @@ def run_decentralised(args: argparse.Namespace) -> int:
     except BaseException:
         session.transport.close()
         raise
-    result = launch(
-        scenario, scenario_file, folder, keys, session, args.duration, threading.Event()
-    )
+    stop = threading.Event()
+    with _stop_on_signals(stop):
+        result = launch(scenario, scenario_file, folder, keys, session, args.duration, stop)
     metrics = _write_run(result, folder)
     if not args.quiet:
         print(_summary(metrics, folder))
+    if stop.is_set():
+        return 130
     if result.error is not None:
         raise result.error
     return 0
+
+
+@contextlib.contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT and SIGTERM end the run after the current sample (the folder is still written).
+    Off the main thread (a test calling the CLI from a thread) signals stay as they are."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, frame: Any) -> None:
+        stop.set()
+
+    for s in previous:
+        signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def _write_run(result: Any, folder: Path) -> dict[str, Any]:
