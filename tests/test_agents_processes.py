@@ -100,6 +100,15 @@ def _exp3(folder: Path) -> Run:
     return Run(load_scenario(short), result.trajectory, result.communication, result.stop_reason)
 
 
+def _tree20() -> dict[str, Any]:
+    """20 robots in a binary tree (R1 leads, R_i follows R_(i // 2)), gamma2 exact."""
+    spec = _spec("gamma2", "exact")
+    spec["name"] = "tree20"
+    spec["robots"] = {"count": 20, "layout": {"origin": [0.0, 0.0], "spacing": [0.5, 0.1]}}
+    spec["formation"] = {"parents": [None, *(i // 2 for i in range(2, 21))], "repeat": [-0.4, 0.1]}
+    return spec
+
+
 def _stopped(folder: Path) -> Any:
     """A long run whose stop request (what SIGINT sets) comes after sample 10."""
     spec = _spec("gamma1", "approximate")
@@ -143,7 +152,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
     out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
 
-    everything = [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", "")]
+    everything = [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", ""), ("tree20", "")]
     folders = {lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for lv in everything}
 
     def one(law: str, velocities: str) -> None:
@@ -155,6 +164,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
                 out[(law, velocities)] = _killed(folder)
             elif law == "stopped":
                 out[(law, velocities)] = _stopped(folder)
+            elif law == "tree20":
+                out[(law, velocities)] = _launch(_tree20(), folder)
             else:
                 run = _cli if (law, velocities) == CLI_RUN else _launch
                 out[(law, velocities)] = run(_spec(law, velocities), folder)
@@ -294,3 +305,15 @@ def test_a_stop_request_ends_the_run_after_the_sample(runs: dict[Any, Any]) -> N
     assert result.trajectory is not None and result.trajectory.t.shape[0] in (11, 12)
     events = [e["event"] for e in result.events]
     assert "agent_killed" not in events and events[-1] == "stop"
+
+
+def test_twenty_agent_processes_on_a_tree_equal_the_sampled_engine(runs: dict[Any, Any]) -> None:
+    run = runs[("tree20", "")]
+    assert run.scenario.is_tree and run.reason == "completed"
+    ref = simulate(run.scenario)
+    np.testing.assert_allclose(run.traj.states, ref.states, rtol=0, atol=1e-9)
+    agents = {a["robot"]: a for a in run.communication["agents"]}
+    for i in range(2, 21):  # each follower reads its parent's velocity, and only its parent's
+        assert agents[i]["received"]["velocity"] == SAMPLES
+    for i in range(1, 21):  # R1..R10 have followers: they publish their velocity every sample
+        assert agents[i]["sent"]["velocity"] == (SAMPLES if i <= 10 else 0)
