@@ -3,6 +3,7 @@ the centralised sampled engine, sample for sample, and each law's traffic is wha
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from typing import Any
 
@@ -111,3 +112,34 @@ def test_key_expressions_match_as_zenoh_does() -> None:
     assert key_matcher("formtrack/f/pose/*").match("formtrack/f/pose/12")
     assert not key_matcher("formtrack/f/pose/*").match("formtrack/f/pose/1/x")
     assert key_matcher("formtrack/**").match("formtrack/f/pose/1")
+
+
+def test_an_agent_on_another_scenario_is_refused_by_name() -> None:
+    from formtrack.errors import TransportError
+
+    hub, keys = LocalHub(), Keys("test")
+    scenario = _scenario("gamma1", "exact")
+    other = scenario.to_dict()
+    other["control"]["k"] = 1.8
+    threads = [
+        threading.Thread(
+            target=lambda s=s, i=i: _quietly(run_agent, agent_setup(s, i, keys), hub.transport()),
+        )
+        for i, s in ((1, scenario), (2, scenario), (3, scenario), (4, load_scenario(other)))
+    ]
+    for th in threads:
+        th.start()
+    source = hub.transport()
+    try:
+        with pytest.raises(TransportError, match=r"^robot 4's agent runs another scenario"):
+            run_supervisor(supervisor_setup(scenario, keys), source, Recording())
+    finally:
+        source.close()
+    for th in threads:
+        th.join(10.0)
+
+
+def _quietly(f: Any, *args: Any) -> None:
+    """Run ``f``; the agents of a refused run fail (their supervisor went away), as expected."""
+    with contextlib.suppress(Exception):
+        f(*args)

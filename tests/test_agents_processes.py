@@ -8,6 +8,8 @@ import json
 import os
 import signal
 import socket
+import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -24,7 +26,7 @@ from formtrack.workflows.records import read_trajectory_csv
 
 pytest.importorskip("zenoh")
 
-from formtrack.agents.launcher import launch, open_supervisor
+from formtrack.agents.launcher import agent_environment, launch, open_supervisor
 from formtrack.agents.wire import Keys
 
 LAWS = [
@@ -109,6 +111,34 @@ def _tree20() -> dict[str, Any]:
     return spec
 
 
+def _remote(folder: Path) -> Run:
+    """Agents started by hand, as on other hosts: each its own copy of the scenario whose
+    transport section says where the supervisor is; the supervisor starts none."""
+    spec = _spec("gamma1", "approximate")
+    spec["name"] = "remote"
+    scenario = load_scenario(spec)
+    session = open_supervisor(scenario)
+    procs = []
+    for i in (1, 2, 3):
+        mine = {**spec, "transport": {"listen": ["tcp/127.0.0.1:0"], "connect": session.listen}}
+        file = folder / f"host{i}.yaml"
+        file.write_text(dump_yaml(mine, sort_keys=False))
+        argv = ["agent", str(file), "--robot", str(i), "--fleet", "remote", "--quiet"]
+        procs.append(
+            subprocess.Popen([sys.executable, "-m", "formtrack", *argv], env=agent_environment())
+        )
+    try:
+        path = folder / "scenario.yaml"
+        path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+        result = launch(scenario, path, folder, Keys("remote"), session, spawn=False)
+    finally:
+        for p in procs:
+            p.wait(30.0)
+    assert [p.returncode for p in procs] == [0, 0, 0]
+    assert result.error is None, result.stop_reason
+    return Run(scenario, result.trajectory, result.communication, result.stop_reason)
+
+
 def _stopped(folder: Path) -> Any:
     """A long run whose stop request (what SIGINT sets) comes after sample 10."""
     spec = _spec("gamma1", "approximate")
@@ -152,7 +182,14 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
     out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
 
-    everything = [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", ""), ("tree20", "")]
+    everything = [
+        *LAWS,
+        ("exp3", ""),
+        ("killed", ""),
+        ("stopped", ""),
+        ("tree20", ""),
+        ("remote", ""),
+    ]
     folders = {lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for lv in everything}
 
     def one(law: str, velocities: str) -> None:
@@ -164,6 +201,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
                 out[(law, velocities)] = _killed(folder)
             elif law == "stopped":
                 out[(law, velocities)] = _stopped(folder)
+            elif law == "remote":
+                out[(law, velocities)] = _remote(folder)
             elif law == "tree20":
                 out[(law, velocities)] = _launch(_tree20(), folder)
             else:
@@ -317,3 +356,9 @@ def test_twenty_agent_processes_on_a_tree_equal_the_sampled_engine(runs: dict[An
         assert agents[i]["received"]["velocity"] == SAMPLES
     for i in range(1, 21):  # R1..R10 have followers: they publish their velocity every sample
         assert agents[i]["sent"]["velocity"] == (SAMPLES if i <= 10 else 0)
+
+
+def test_agents_started_elsewhere_with_their_own_transport_section(runs: dict[Any, Any]) -> None:
+    run = runs[("remote", "")]
+    ref = simulate(run.scenario)
+    np.testing.assert_allclose(run.traj.states, ref.states, rtol=0, atol=1e-9)

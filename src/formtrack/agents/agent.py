@@ -39,7 +39,9 @@ from formtrack.controller import (
 from formtrack.errors import TransportError
 
 #: Longest wait for the supervisor and the agents it exchanges with to appear (s).
-START_TIMEOUT = 30.0
+START_TIMEOUT = 60.0
+#: Longest time a failed agent keeps its token for the supervisor to end the run (s).
+FAILURE_LINGER = 2.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +55,8 @@ class AgentSetup:
     keys : the fleet's key expressions
     samples : number of samples to compute (k = 0 .. samples - 1)
     timeout : longest wait for one sample's inputs (s)
+    digest : the scenario's fingerprint (:func:`formtrack.agents.setup.scenario_digest`),
+        told to the supervisor, which refuses an agent that runs another scenario
     """
 
     config: ControllerConfig
@@ -60,6 +64,7 @@ class AgentSetup:
     keys: Keys
     samples: int
     timeout: float
+    digest: str = ""
 
     @property
     def name(self) -> str:
@@ -153,9 +158,11 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
     try:
         return _run(setup, transport, inbox, lively, meter, clock)
     except TransportError as exc:
-        # Said before the session closes, so the supervisor hears the cause before it sees
-        # this agent's token go (a follower that lost its parent names the parent).
+        # Say why, and keep the token until the supervisor has ended the run: Zenoh may carry
+        # a token's end ahead of data, and the supervisor should hear the cause (a follower
+        # that lost its parent names the parent) rather than see this agent go first.
         transport.publish(keys.of("failure", me), str(exc).encode())
+        lively.wait_gone("source", FAILURE_LINGER)
         raise
 
 
@@ -175,6 +182,8 @@ def _run(
     transport.watch_liveliness(keys.alive("*"), lively.changed)
     transport.declare_token(keys.alive(me))
     lively.wait_for(watched, START_TIMEOUT, setup.name)
+    hello = {"scenario": setup.digest, "samples": setup.samples}
+    transport.publish(keys.of("hello", me), json.dumps(hello).encode())
     transport.declare_token(keys.ready(me))
     out = _Sender(transport, meter, clock)
     state = None

@@ -13,6 +13,7 @@ folder.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import socket
 import subprocess
@@ -150,6 +151,8 @@ def launch(
     stop: threading.Event | None = None,
     on_started: Callable[[list[int]], None] | None = None,
     on_sample: Callable[[int], None] | None = None,
+    spawn: bool = True,
+    start_timeout: float = 30.0,
 ) -> LaunchResult:
     """Run ``scenario`` decentralised: one agent process per robot, lock-step.
 
@@ -164,9 +167,14 @@ def launch(
     stop : set (by a signal) to end the run after the current sample
     on_started : called with the agents' process ids (robot order) once they are started
     on_sample : called with k after each sample
+    spawn : start the agents here; False: they run elsewhere (``formtrack agent`` on other
+        hosts, connecting to the supervisor's endpoints) and the supervisor waits for them
+    start_timeout : longest wait for every agent to be ready (s)
     """
     transport, listen = session.transport, session.listen
-    setup = supervisor_setup(scenario, keys, duration)
+    setup = dataclasses.replace(
+        supervisor_setup(scenario, keys, duration), start_timeout=start_timeout
+    )
     rec = Recording()
     sup = Supervisor(setup, transport, rec)
     logs_dir = folder / "agents"
@@ -178,7 +186,7 @@ def launch(
     reason, error = "completed", None
     rec.events.append({"event": "start", "at": time.time(), "robots": scenario.n_robots})
     try:
-        for i in range(1, scenario.n_robots + 1):
+        for i in range(1, scenario.n_robots + 1 if spawn else 1):
             logs.append(open(logs_dir / f"agent-{i}.log", "wb"))  # noqa: SIM115 - closed below
             cmd = [sys.executable, "-m", "formtrack", "agent", str(scenario_file)]
             cmd += ["--robot", str(i), "--fleet", keys.fleet, "--listen", "tcp/127.0.0.1:0"]
@@ -192,7 +200,7 @@ def launch(
                     cmd,
                     stdout=logs[-1],
                     stderr=subprocess.STDOUT,
-                    env=_env(),
+                    env=agent_environment(),
                     start_new_session=True,
                 )
             )
@@ -217,7 +225,7 @@ def launch(
     return LaunchResult(traj, communication, reason, error, rec.events)
 
 
-def _env() -> dict[str, str]:
+def agent_environment() -> dict[str, str]:
     """The agents' environment: this one, with this formtrack first on the path."""
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[2])

@@ -3,6 +3,9 @@ cannot do yet (refused in one line before anything starts)."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+
 from formtrack.agents.agent import AgentSetup
 from formtrack.agents.supervisor import SupervisorSetup
 from formtrack.agents.wire import Keys
@@ -58,6 +61,15 @@ def check_decentralised(scenario: Scenario, timing: str) -> None:
             )
 
 
+def scenario_digest(scenario: Scenario) -> str:
+    """SHA-256 of the resolved scenario without its ``transport`` section (each host has its
+    own endpoints) and ``name``: what every agent of one run must share."""
+    data = scenario.to_dict()
+    for key in ("transport", "name", "description"):
+        data.pop(key, None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
 def controller_config(scenario: Scenario) -> ControllerConfig:
     """The controller every agent runs its robot's row of (no avoidance, no delay)."""
     return ControllerConfig(
@@ -90,7 +102,8 @@ def agent_setup(
         raise ScenarioError(f"--robot must be 1..{n} (the scenario's robots), got {robot}")
     config = controller_config(scenario)
     timeout = transport_spec(scenario).timeout
-    return AgentSetup(config, robot - 1, keys, sample_count(scenario, duration), timeout)
+    samples = sample_count(scenario, duration)
+    return AgentSetup(config, robot - 1, keys, samples, timeout, scenario_digest(scenario))
 
 
 def supervisor_setup(
@@ -104,4 +117,5 @@ def supervisor_setup(
         keys,
         sample_count(scenario, duration),
         transport_spec(scenario).timeout,
+        digest=scenario_digest(scenario),
     )

@@ -63,6 +63,7 @@ class SupervisorSetup:
     samples : number of samples (k = 0 .. samples - 1)
     timeout : longest wait for one sample's commands (s)
     start_timeout : longest wait for every agent to be ready (s)
+    digest : the scenario's fingerprint; an agent that reports another is refused
     """
 
     config: ControllerConfig
@@ -72,6 +73,7 @@ class SupervisorSetup:
     samples: int
     timeout: float
     start_timeout: float = 30.0
+    digest: str = ""
 
 
 def _measure(config: ControllerConfig, states: FloatArray, sensing: Sensing, rng: Any) -> Any:
@@ -140,6 +142,7 @@ class Supervisor:
 
         transport.subscribe(keys.of("report") + "/*", on_report)
         transport.subscribe(keys.of("failure") + "/*", self._failed)
+        transport.subscribe(keys.of("hello") + "/*", self._hello)
         transport.watch_liveliness(keys.alive("*"), lively.changed)
         transport.watch_liveliness(keys.ready("*"), self.ready.changed)
         transport.declare_token(keys.alive("source"))
@@ -155,6 +158,26 @@ class Supervisor:
             rec.events.append({"event": "reports_missing", "robots": missing})
         rec.source = self.meter.report("source", setup.samples * setup.config.period)
         return reason
+
+    def _hello(self, key: str, payload: bytes) -> None:
+        """An agent says which scenario and how many samples it runs: they must be ours."""
+        robot, setup = self.setup.keys.robot_of(key), self.setup
+        try:
+            hello = json.loads(payload)
+            theirs = (str(hello["scenario"]), int(hello["samples"]))
+        except (ValueError, KeyError, TypeError):
+            self.abort(f"robot {robot}'s agent sent a hello that does not parse")
+            return
+        if theirs[0] != setup.digest:
+            self.abort(
+                f"robot {robot}'s agent runs another scenario (fingerprint {theirs[0][:12]}, "
+                f"this run's {setup.digest[:12]}); give every agent the same file"
+            )
+        elif theirs[1] != setup.samples:
+            self.abort(
+                f"robot {robot}'s agent runs {theirs[1]} samples, this run {setup.samples}; give "
+                "every agent the same --duration"
+            )
 
     def _failed(self, key: str, payload: bytes) -> None:
         robot = self.setup.keys.robot_of(key)

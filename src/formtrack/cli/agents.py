@@ -21,6 +21,9 @@ from typing import Any
 from formtrack.cli._common import positive
 from formtrack.errors import ScenarioError
 
+#: How long a supervisor waits for agents started by hand on other hosts (s).
+REMOTE_START = 600.0
+
 
 def _fleet(args: argparse.Namespace, scenario: Any) -> Any:
     from formtrack.agents.wire import Keys
@@ -92,6 +95,11 @@ def run_decentralised(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     check_decentralised(scenario, args.timing)
     keys = _fleet(args, scenario)
+    if args.remote_agents and (scenario.transport is None or not scenario.transport.listen):
+        raise ScenarioError(
+            "--remote-agents needs transport.listen in the scenario (an endpoint the agents' "
+            "hosts reach, e.g. tcp/0.0.0.0:7447), got none"
+        )
     session = open_supervisor(scenario)  # a port in use: one line, before any folder
     try:
         folder = _new_folder(args.out, keys.fleet)
@@ -103,8 +111,20 @@ def run_decentralised(args: argparse.Namespace) -> int:
         session.transport.close()
         raise
     stop = threading.Event()
+    if args.remote_agents:
+        where = " ".join(f"--connect {e}" for e in session.listen)
+        print(
+            f"waiting for {scenario.n_robots} agents: on each robot's host run "
+            f"formtrack agent SCENARIO --robot I --fleet {keys.fleet} {where} "
+            "(with that host's reachable address)",
+            flush=True,
+        )
+    local = not args.remote_agents
     with _stop_on_signals(stop):
-        result = launch(scenario, scenario_file, folder, keys, session, args.duration, stop)
+        result = launch(
+            scenario, scenario_file, folder, keys, session, args.duration, stop,
+            spawn=local, start_timeout=30.0 if local else REMOTE_START,
+        )  # fmt: skip
     metrics = _write_run(result, folder)
     if not args.quiet:
         print(_summary(metrics, folder))
@@ -192,6 +212,11 @@ def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
         help="lockstep: each sample when its inputs arrived (realtime: not built yet)",
     )
     parser.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
+    parser.add_argument(
+        "--remote-agents",
+        action="store_true",
+        help="start no agent here: wait for `formtrack agent` on other hosts (transport.listen)",
+    )
 
 
 def add_agent_parser(sub: Any) -> None:
