@@ -114,8 +114,13 @@ def test_key_expressions_match_as_zenoh_does() -> None:
     assert key_matcher("formtrack/**").match("formtrack/f/pose/1")
 
 
-def test_an_agent_on_another_scenario_is_refused_by_name() -> None:
+def test_an_agent_on_another_scenario_is_refused_by_name(monkeypatch: pytest.MonkeyPatch) -> None:
+    from formtrack.agents import agent
     from formtrack.errors import TransportError
+
+    # An agent that starts after the refused run has ended waits for a supervisor that is
+    # gone: let it give up soon.
+    monkeypatch.setattr(agent, "START_TIMEOUT", 1.0)
 
     hub, keys = LocalHub(), Keys("test")
     scenario = _scenario("gamma1", "exact")
@@ -143,3 +148,57 @@ def _quietly(f: Any, *args: Any) -> None:
     """Run ``f``; the agents of a refused run fail (their supervisor went away), as expected."""
     with contextlib.suppress(Exception):
         f(*args)
+
+
+def test_impaired_lockstep_is_refused() -> None:
+    from formtrack.agents.setup import check_decentralised
+    from formtrack.errors import ScenarioError
+
+    spec = _scenario("gamma1", "exact").to_dict()
+    spec["transport"] = {"drop_rate": 0.1}
+    with pytest.raises(ScenarioError, match=r"^transport\.drop_rate applies to --timing realtime"):
+        check_decentralised(load_scenario(spec), "lockstep")
+    check_decentralised(load_scenario(spec), "realtime")
+
+
+def test_realtime_with_injected_loss_counts_it() -> None:
+    """Real time on the in-process transport: every process on its own clock, a seeded 30 %
+    loss where each receives. The run completes; what was lost, late and how old the inputs
+    were is counted (statistics of the seeded loss, not timings)."""
+    spec = _scenario("gamma2", "approximate").to_dict()
+    spec["simulation"]["t_final"] = 1.0
+    spec["transport"] = {"drop_rate": 0.3, "seed": 7}
+    scenario = load_scenario(spec)
+    hub, keys = LocalHub(), Keys("rt")
+    reports: dict[int, Any] = {}
+    errors: list[BaseException] = []
+
+    def agent(i: int) -> None:
+        try:
+            setup = agent_setup(scenario, i, keys, None, "realtime")
+            reports[i] = run_agent(setup, hub.transport())
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=agent, args=(i,)) for i in range(1, 5)]
+    for th in threads:
+        th.start()
+    rec, source = Recording(), hub.transport()
+    try:
+        setup = supervisor_setup(scenario, keys, None, "realtime")
+        assert run_supervisor(setup, source, rec) == "completed"
+    finally:
+        source.close()
+    for th in threads:
+        th.join(10.0)
+    assert not errors, errors
+    traj = recording_trajectory(setup.config, rec, {})
+    assert traj is not None and traj.t.shape == (21,) and np.isfinite(traj.states).all()
+    received = sum(sum(r["received"].values()) for r in reports.values())
+    lost = sum(sum(r["lost"].values()) for r in reports.values())
+    assert received > 150 and 0.15 * received < lost < 0.45 * received
+    for i, r in reports.items():
+        assert set(r["lost"]) == set(r["late"]) == {"pose", "velocity", "path", "cmd", "status"}
+        used = "path" if i == 4 else "pose"  # the leader reads the path, followers a parent
+        assert r["age_samples"][used]["max"] >= 0
+    assert rec.source["age_samples"]["cmd"]["max"] >= 0

@@ -111,32 +111,48 @@ def _tree20() -> dict[str, Any]:
     return spec
 
 
-def _remote(folder: Path) -> Run:
+def _remote(spec: dict[str, Any], folder: Path) -> Run:
     """Agents started by hand, as on other hosts: each its own copy of the scenario whose
     transport section says where the supervisor is; the supervisor starts none."""
-    spec = _spec("gamma1", "approximate")
-    spec["name"] = "remote"
     scenario = load_scenario(spec)
     session = open_supervisor(scenario)
     procs = []
     for i in (1, 2, 3):
-        mine = {**spec, "transport": {"listen": ["tcp/127.0.0.1:0"], "connect": session.listen}}
+        here = {"listen": ["tcp/127.0.0.1:0"], "connect": session.listen, "timeout": 20.0}
+        mine = {**spec, "transport": here}
         file = folder / f"host{i}.yaml"
         file.write_text(dump_yaml(mine, sort_keys=False))
-        argv = ["agent", str(file), "--robot", str(i), "--fleet", "remote", "--quiet"]
+        argv = ["agent", str(file), "--robot", str(i), "--fleet", spec["name"], "--quiet"]
         procs.append(
             subprocess.Popen([sys.executable, "-m", "formtrack", *argv], env=agent_environment())
         )
     try:
         path = folder / "scenario.yaml"
         path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
-        result = launch(scenario, path, folder, Keys("remote"), session, spawn=False)
+        keys = Keys(spec["name"])
+        result = launch(scenario, path, folder, keys, session, spawn=False, start_timeout=120.0)
     finally:
-        for p in procs:
-            p.wait(30.0)
-    assert [p.returncode for p in procs] == [0, 0, 0]
+        for p in procs:  # they leave when the supervisor's token goes (a safety net here)
+            try:
+                p.wait(60.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
     assert result.error is None, result.stop_reason
+    assert [p.returncode for p in procs] == [0, 0, 0]
     return Run(scenario, result.trajectory, result.communication, result.stop_reason)
+
+
+def _realtime(folder: Path) -> Any:
+    """gamma2 (exact) in real time with an injected 3 ms delay and a seeded 10 % loss."""
+    spec = _spec("gamma2", "exact")
+    spec["name"] = "realtime"
+    spec["transport"] |= {"delay_ms": 3.0, "drop_rate": 0.1, "seed": 3}
+    scenario = load_scenario(spec)
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    session = open_supervisor(scenario)
+    return launch(scenario, path, folder, Keys("realtime"), session, timing="realtime")
 
 
 def _stopped(folder: Path) -> Any:
@@ -175,47 +191,51 @@ def _killed(folder: Path) -> Any:
     )  # fmt: skip
 
 
+#: The run whose agents are started by hand, as on other hosts.
+REMOTE_RUN = ("gamma1", "exact")
+
+
+def _build(law: str, velocities: str, folder: Path) -> Any:
+    special = {
+        "exp3": _exp3, "killed": _killed, "stopped": _stopped, "realtime": _realtime,
+        "tree20": lambda f: _launch(_tree20(), f),
+    }  # fmt: skip
+    if law in special:
+        return special[law](folder)
+    if (law, velocities) == REMOTE_RUN:
+        return _remote(_spec(law, velocities), folder)
+    run = _cli if (law, velocities) == CLI_RUN else _launch
+    return run(_spec(law, velocities), folder)
+
+
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]:
-    """The four laws, each a fleet of three agent processes, run at the same time (each fleet
-    on its own keys and port: they share nothing but the machine); one through the CLI."""
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Any]:
+    """Every decentralised run of this module, each fleet on its own keys and port (they share
+    nothing but the machine): the four laws (one through the CLI, one with agents started by
+    hand), Experiment 3, a killed agent, a stop request and real time at the same time, then
+    the twenty agents of the tree (process start-up is the cost: a wave at a time)."""
     out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
-
-    everything = [
-        *LAWS,
-        ("exp3", ""),
-        ("killed", ""),
-        ("stopped", ""),
-        ("tree20", ""),
-        ("remote", ""),
+    waves = [
+        [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", ""), ("realtime", "")],
+        [("tree20", "")],
     ]
-    folders = {lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for lv in everything}
+    folders = {
+        lv: tmp_path_factory.mktemp("-".join(filter(None, lv))) for wave in waves for lv in wave
+    }
 
-    def one(law: str, velocities: str) -> None:
-        folder = folders[(law, velocities)]
+    def one(lv: tuple[str, str]) -> None:
         try:
-            if law == "exp3":
-                out[(law, velocities)] = _exp3(folder)
-            elif law == "killed":
-                out[(law, velocities)] = _killed(folder)
-            elif law == "stopped":
-                out[(law, velocities)] = _stopped(folder)
-            elif law == "remote":
-                out[(law, velocities)] = _remote(folder)
-            elif law == "tree20":
-                out[(law, velocities)] = _launch(_tree20(), folder)
-            else:
-                run = _cli if (law, velocities) == CLI_RUN else _launch
-                out[(law, velocities)] = run(_spec(law, velocities), folder)
+            out[lv] = _build(*lv, folders[lv])
         except BaseException as exc:
             errors.append(exc)
 
-    threads = [threading.Thread(target=one, args=lv) for lv in everything]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join(120.0)
+    for wave in waves:
+        threads = [threading.Thread(target=one, args=(lv,)) for lv in wave]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(300.0)
     assert not errors, errors
     return out
 
@@ -224,6 +244,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Run]
 def test_lockstep_processes_equal_the_sampled_engine(
     runs: dict[tuple[str, str], Run], law: str, velocities: str
 ) -> None:
+    """gamma1 exact ran with agents started by hand, each with its own transport section."""
     run = runs[(law, velocities)]
     assert run.reason == "completed"
     ref = simulate(run.scenario)
@@ -303,7 +324,7 @@ def test_a_port_in_use_is_one_line_before_anything_starts(
         (["--robot", "4"], r"--robot must be 1\.\.3 \(the scenario's robots\), got 4"),
         (["--robot", "1", "--connect", "tcp/x"], r"--connect must give tcp/<host>:<port>"),
         (["--robot", "1", "--fleet", "a/b"], r"--fleet must be 1-64 letters"),
-        (["--robot", "1", "--timing", "realtime"], r"--timing realtime is not built yet"),
+        (["--robot", "0"], r"--robot must be 1\.\.3 \(the scenario.s robots\), got 0"),
     ],
 )
 def test_bad_agent_options_are_one_line(
@@ -358,7 +379,13 @@ def test_twenty_agent_processes_on_a_tree_equal_the_sampled_engine(runs: dict[An
         assert agents[i]["sent"]["velocity"] == (SAMPLES if i <= 10 else 0)
 
 
-def test_agents_started_elsewhere_with_their_own_transport_section(runs: dict[Any, Any]) -> None:
-    run = runs[("remote", "")]
-    ref = simulate(run.scenario)
-    np.testing.assert_allclose(run.traj.states, ref.states, rtol=0, atol=1e-9)
+def test_realtime_processes_with_injected_delay_and_loss(runs: dict[Any, Any]) -> None:
+    result = runs[("realtime", "")]
+    assert result.error is None, result.stop_reason
+    assert result.stop_reason == "completed" and result.trajectory.t.shape == (SAMPLES,)
+    assert result.trajectory.metadata["timing"] == "realtime"
+    agents = result.communication["agents"]
+    received = sum(sum(a["received"].values()) for a in agents)
+    lost = sum(sum(a["lost"].values()) for a in agents)
+    assert 0 < lost < 0.3 * received  # the seeded 10 % (plus any real loss)
+    assert all(a["sent"]["cmd"] >= 1 for a in agents)

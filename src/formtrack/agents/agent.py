@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from formtrack.agents.inbox import Clock, Inbox, Liveliness, Meter
+from formtrack.agents.realtime import Impairment, Latest, Received
 from formtrack.agents.transport import Transport
 from formtrack.agents.wire import Keys, Kind, pack, record_size
 from formtrack.controller import (
@@ -57,6 +58,8 @@ class AgentSetup:
     timeout : longest wait for one sample's inputs (s)
     digest : the scenario's fingerprint (:func:`formtrack.agents.setup.scenario_digest`),
         told to the supervisor, which refuses an agent that runs another scenario
+    timing : ``"lockstep"`` or ``"realtime"`` (:mod:`formtrack.agents.realtime`)
+    impairment : the injected delay and loss where this agent receives (realtime)
     """
 
     config: ControllerConfig
@@ -65,6 +68,8 @@ class AgentSetup:
     samples: int
     timeout: float
     digest: str = ""
+    timing: str = "lockstep"
+    impairment: Impairment | None = None
 
     @property
     def name(self) -> str:
@@ -72,7 +77,7 @@ class AgentSetup:
         return f"robot {self.robot + 1}'s agent"
 
 
-def _subscribe(setup: AgentSetup, transport: Transport, inbox: Inbox) -> None:
+def _subscribe(setup: AgentSetup, transport: Transport, inbox: Inbox | Latest) -> None:
     keys, needs, me = setup.keys, robot_needs(setup.config, setup.robot), setup.robot + 1
     wanted: list[tuple[Kind, int | None]] = [("pose", me)]
     if needs.parent is not None:
@@ -101,7 +106,9 @@ def _peers(setup: AgentSetup) -> set[str]:
 def _inputs(setup: AgentSetup, inbox: Inbox, k: int) -> RobotInputs:
     needs, me, d = robot_needs(setup.config, setup.robot), setup.robot + 1, setup.config.model
     take = inbox.take
-    wait, who = setup.timeout, setup.name
+    # Sample 0 comes once every agent is ready, which may take a while (processes start):
+    # the start's patience, not a sample's.
+    wait, who = (START_TIMEOUT if k == 0 else setup.timeout), setup.name
     measured = take("pose", me, k, wait, who)[: d.state_dim]
     parent = None
     if needs.parent is not None:
@@ -146,7 +153,9 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
     """
     keys, me = setup.keys, setup.robot + 1
     meter = Meter()
-    inbox = Inbox(meter, clock)
+    inbox: Inbox | Latest = Inbox(meter, clock)
+    if setup.timing == "realtime":
+        inbox = Latest(meter, setup.impairment)
     watched = _peers(setup)
 
     def gone(who: str) -> None:
@@ -169,23 +178,49 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
 def _run(
     setup: AgentSetup,
     transport: Transport,
-    inbox: Inbox,
+    inbox: Inbox | Latest,
     lively: Liveliness,
     meter: Meter,
     clock: Clock,
 ) -> dict[str, Any]:
     config, i, keys = setup.config, setup.robot, setup.keys
     me = i + 1
-    needs = robot_needs(config, i)
     watched = _peers(setup)
     _subscribe(setup, transport, inbox)
+    if isinstance(inbox, Latest):
+        transport.subscribe(keys.of("end"), inbox.finish)
     transport.watch_liveliness(keys.alive("*"), lively.changed)
     transport.declare_token(keys.alive(me))
     lively.wait_for(watched, START_TIMEOUT, setup.name)
-    hello = {"scenario": setup.digest, "samples": setup.samples}
+    hello = {"scenario": setup.digest, "samples": setup.samples, "timing": setup.timing}
     transport.publish(keys.of("hello", me), json.dumps(hello).encode())
     transport.declare_token(keys.ready(me))
     out = _Sender(transport, meter, clock)
+    if isinstance(inbox, Latest):
+        _loop_realtime(setup, inbox, out, meter, clock)
+    else:
+        _loop_lockstep(setup, inbox, out)
+    report = meter.report(me, setup.samples * config.period)
+    lively.on_gone = None  # done: who goes now is no failure
+    transport.publish(keys.of("report", me), json.dumps(report).encode())
+    # The supervisor ends the run once it has every report; leaving before could lose ours.
+    lively.wait_gone("source", START_TIMEOUT)
+    return report
+
+
+def _publish(setup: AgentSetup, out: _Sender, k: int, result: RobotOutput, t: float) -> None:
+    keys, me = setup.keys, setup.robot + 1
+    if not np.isfinite(result.command).all():
+        raise TransportError(f"{setup.name}: its command at t = {t:.3f} s is not finite")
+    if robot_needs(setup.config, setup.robot).publishes_velocity:
+        out.send(keys.of("velocity", me), "velocity", k, result.u)
+    out.send(keys.of("cmd", me), "cmd", k, result.command)
+    out.send(keys.of("status", me), "status", k, _status(result))
+
+
+def _loop_lockstep(setup: AgentSetup, inbox: Inbox, out: _Sender) -> None:
+    """Sample k when every input of sample k has arrived."""
+    config, i = setup.config, setup.robot
     state = None
     for k in range(setup.samples):
         t = k * config.period
@@ -193,15 +228,60 @@ def _run(
         if state is None:
             state = robot_initial_state(config, i, t, inputs)
         state, result = robot_step(config, i, state, t, inputs)
-        if not np.isfinite(result.command).all():
-            raise TransportError(f"{setup.name}: its command at t = {t:.3f} s is not finite")
-        if needs.publishes_velocity:
-            out.send(keys.of("velocity", me), "velocity", k, result.u)
-        out.send(keys.of("cmd", me), "cmd", k, result.command)
-        out.send(keys.of("status", me), "status", k, _status(result))
-    report = meter.report(me, setup.samples * config.period)
-    lively.on_gone = None  # done: who goes now is no failure
-    transport.publish(keys.of("report", me), json.dumps(report).encode())
-    # The supervisor ends the run once it has every report; leaving before could lose ours.
-    lively.wait_gone("source", START_TIMEOUT)
-    return report
+        _publish(setup, out, k, result, t)
+
+
+def _loop_realtime(
+    setup: AgentSetup, store: Latest, out: _Sender, meter: Meter, clock: Clock
+) -> None:
+    """On each new pose of its own robot, with the newest of the rest (never waiting)."""
+    config, i, d = setup.config, setup.robot, setup.config.model.state_dim
+    needs, me = robot_needs(config, i), i + 1
+    parent = None if needs.parent is None else needs.parent + 1
+    oldest = max(1, round(setup.timeout / config.period))  # samples an input may be old
+    wanted: list[tuple[Kind, int, bool]] = [
+        ("pose", parent or 0, parent is not None),
+        ("path", 0, needs.path),
+        ("velocity", parent or 0, needs.parent_velocity),
+    ]
+    state, last = None, -1
+    while last < setup.samples - 1:
+        patience = START_TIMEOUT if last < 0 else setup.timeout  # sample 0: the start
+        own = store.newer("pose", me, last, patience, setup.name)
+        if own is None:  # the supervisor ended the run (our last poses may have been lost)
+            return
+        last = own.k
+        meter.on_use(clock() - own.t_sent)
+        got: dict[Kind, Received | None]
+        if state is None:  # the first sample waits for every input, as the supervisor does
+            got = {
+                kind: store.newer(kind, robot, -1, setup.timeout, setup.name)
+                for kind, robot, used in wanted
+                if used
+            }
+        else:
+            got = {kind: store.latest(kind, robot) for kind, robot, used in wanted if used}
+        for kind, rec in got.items():
+            if rec is None:  # the run ended during the start, or (never) a record forgotten
+                raise TransportError(f"{setup.name}: no {kind} input")
+            age = own.k - rec.k
+            meter.on_age(kind, age)
+            if age > oldest:
+                raise TransportError(
+                    f"{setup.name}: its {kind} input is {age} samples old, more than "
+                    f"transport.timeout {setup.timeout:g} s; it stops its robot"
+                )
+        path = got.get("path")
+        pose_p, vel = got.get("pose"), got.get("velocity")
+        inputs = RobotInputs(
+            own.values[:d],
+            None if pose_p is None else pose_p.values[:d],
+            None if path is None or not needs.path_position else path.values[:2],
+            None if path is None or not needs.path_velocity else path.values[2:],
+            None if vel is None else vel.values,
+        )
+        t = own.k * config.period
+        if state is None:
+            state = robot_initial_state(config, i, t, inputs)
+        state, result = robot_step(config, i, state, t, inputs)
+        _publish(setup, out, own.k, result, t)

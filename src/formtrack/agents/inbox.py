@@ -24,7 +24,9 @@ Clock = Callable[[], float]
 
 
 class Meter:
-    """Messages and bytes sent and received per kind, and the latencies of what was used."""
+    """Messages and bytes sent and received per kind, the latencies of what was used, and in
+    real time the records lost (dropped, or gaps in the sample indices), late (older than one
+    already received, or after the deadline) and the age (samples) of the information used."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -33,6 +35,24 @@ class Meter:
         self.bytes_sent = 0
         self.bytes_received = 0
         self.latency: list[float] = []
+        self.lost = dict.fromkeys(KINDS, 0)
+        self.late = dict.fromkeys(KINDS, 0)
+        self.ages: dict[str, list[int]] = {kind: [] for kind in KINDS}
+
+    def on_lost(self, kind: Kind, count: int = 1) -> None:
+        """Count ``count`` records of ``kind`` lost."""
+        with self._lock:
+            self.lost[kind] += count
+
+    def on_late(self, kind: Kind) -> None:
+        """Count one record of ``kind`` late."""
+        with self._lock:
+            self.late[kind] += 1
+
+    def on_age(self, kind: Kind, samples: int) -> None:
+        """Keep the age (samples) of one record of ``kind`` used."""
+        with self._lock:
+            self.ages[kind].append(samples)
 
     def on_send(self, kind: Kind, size: int) -> None:
         """Count one record of ``kind`` (``size`` bytes) sent."""
@@ -75,6 +95,13 @@ class Meter:
                     "p50": float(np.percentile(lat, 50)) if lat.size else None,
                     "p99": float(np.percentile(lat, 99)) if lat.size else None,
                     "max": float(lat.max()) if lat.size else None,
+                },
+                "lost": dict(self.lost),
+                "late": dict(self.late),
+                "age_samples": {
+                    kind: {"mean": float(np.mean(a)), "max": int(np.max(a))}
+                    for kind, a in self.ages.items()
+                    if a
                 },
             }
 

@@ -152,7 +152,8 @@ def launch(
     on_started: Callable[[list[int]], None] | None = None,
     on_sample: Callable[[int], None] | None = None,
     spawn: bool = True,
-    start_timeout: float = 30.0,
+    start_timeout: float = 60.0,
+    timing: str = "lockstep",
 ) -> LaunchResult:
     """Run ``scenario`` decentralised: one agent process per robot, lock-step.
 
@@ -170,10 +171,11 @@ def launch(
     spawn : start the agents here; False: they run elsewhere (``formtrack agent`` on other
         hosts, connecting to the supervisor's endpoints) and the supervisor waits for them
     start_timeout : longest wait for every agent to be ready (s)
+    timing : ``"lockstep"`` or ``"realtime"``
     """
     transport, listen = session.transport, session.listen
     setup = dataclasses.replace(
-        supervisor_setup(scenario, keys, duration), start_timeout=start_timeout
+        supervisor_setup(scenario, keys, duration, timing), start_timeout=start_timeout
     )
     rec = Recording()
     sup = Supervisor(setup, transport, rec)
@@ -190,7 +192,7 @@ def launch(
             logs.append(open(logs_dir / f"agent-{i}.log", "wb"))  # noqa: SIM115 - closed below
             cmd = [sys.executable, "-m", "formtrack", "agent", str(scenario_file)]
             cmd += ["--robot", str(i), "--fleet", keys.fleet, "--listen", "tcp/127.0.0.1:0"]
-            cmd += [a for e in connect for a in ("--connect", e)]
+            cmd += [a for e in connect for a in ("--connect", e)] + ["--timing", timing]
             if duration is not None:
                 cmd += ["--duration", repr(duration)]
             procs.append(
@@ -219,7 +221,7 @@ def launch(
             log.close()
     rec.events.append({"event": "stop", "at": time.time(), "reason": reason})
     agents = [rec.reports.get(i, _idle(i)) for i in range(1, scenario.n_robots + 1)]
-    meta = {"scenario": scenario.name, "mode": "decentralised", "timing": "lockstep"}
+    meta = {"scenario": scenario.name, "mode": "decentralised", "timing": timing}
     traj = recording_trajectory(setup.config, rec, meta)
     communication = {"agents": agents, "source": rec.source}
     return LaunchResult(traj, communication, reason, error, rec.events)

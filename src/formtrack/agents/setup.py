@@ -7,6 +7,7 @@ import hashlib
 import json
 
 from formtrack.agents.agent import AgentSetup
+from formtrack.agents.realtime import Impairment
 from formtrack.agents.supervisor import SupervisorSetup
 from formtrack.agents.wire import Keys
 from formtrack.controller import ControllerConfig
@@ -30,15 +31,10 @@ def check_decentralised(scenario: Scenario, timing: str) -> None:
     ScenarioError
         Avoidance (it needs every robot's position), sensing latency, dropped frames or a
         communication delay in sensing (a transport has its own), an injected transport delay
-        or loss in lock-step, or a timing mode that is not built.
+        or loss in lock-step (it would wait for what is dropped), or an unknown timing.
     """
     if timing not in TIMINGS:
         raise ScenarioError(f"--timing must be one of {', '.join(TIMINGS)}, got {timing!r}")
-    if timing == "realtime":
-        raise ScenarioError(
-            "--timing realtime is not built yet (each agent on its own clock); use --timing "
-            "lockstep"
-        )
     if scenario.safety.avoidance_radius != 0:
         raise ScenarioError(
             "safety.avoidance_radius must be 0 for a decentralised run (the avoidance term reads "
@@ -87,8 +83,19 @@ def sample_count(scenario: Scenario, duration: float | None) -> int:
     return round(d / scenario.simulation.dt) + 1
 
 
+def impairment(scenario: Scenario, receiver: int) -> Impairment:
+    """The injected delay and loss of ``transport`` where robot ``receiver`` (0: the
+    supervisor) receives."""
+    spec = transport_spec(scenario)
+    return Impairment(spec.delay_ms / 1000.0, spec.drop_rate, spec.seed, receiver)
+
+
 def agent_setup(
-    scenario: Scenario, robot: int, keys: Keys, duration: float | None = None
+    scenario: Scenario,
+    robot: int,
+    keys: Keys,
+    duration: float | None = None,
+    timing: str = "lockstep",
 ) -> AgentSetup:
     """Robot number ``robot`` (1-based)'s agent.
 
@@ -103,11 +110,14 @@ def agent_setup(
     config = controller_config(scenario)
     timeout = transport_spec(scenario).timeout
     samples = sample_count(scenario, duration)
-    return AgentSetup(config, robot - 1, keys, samples, timeout, scenario_digest(scenario))
+    digest = scenario_digest(scenario)
+    return AgentSetup(
+        config, robot - 1, keys, samples, timeout, digest, timing, impairment(scenario, robot)
+    )
 
 
 def supervisor_setup(
-    scenario: Scenario, keys: Keys, duration: float | None = None
+    scenario: Scenario, keys: Keys, duration: float | None = None, timing: str = "lockstep"
 ) -> SupervisorSetup:
     """The supervisor of the scenario's run."""
     return SupervisorSetup(
@@ -118,4 +128,6 @@ def supervisor_setup(
         sample_count(scenario, duration),
         transport_spec(scenario).timeout,
         digest=scenario_digest(scenario),
+        timing=timing,
+        impairment=impairment(scenario, 0),
     )

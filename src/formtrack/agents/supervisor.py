@@ -28,6 +28,7 @@ import numpy as np
 
 from formtrack._types import FloatArray
 from formtrack.agents.inbox import Clock, Inbox, Liveliness, Meter
+from formtrack.agents.realtime import Impairment, Latest
 from formtrack.agents.transport import Transport
 from formtrack.agents.wire import Keys, pack, record_size
 from formtrack.controller import ControllerConfig, robot_needs
@@ -64,6 +65,8 @@ class SupervisorSetup:
     timeout : longest wait for one sample's commands (s)
     start_timeout : longest wait for every agent to be ready (s)
     digest : the scenario's fingerprint; an agent that reports another is refused
+    timing : ``"lockstep"`` or ``"realtime"`` (:mod:`formtrack.agents.realtime`)
+    impairment : the injected delay and loss where the supervisor receives (realtime)
     """
 
     config: ControllerConfig
@@ -74,6 +77,8 @@ class SupervisorSetup:
     timeout: float
     start_timeout: float = 30.0
     digest: str = ""
+    timing: str = "lockstep"
+    impairment: Impairment | None = None
 
 
 def _measure(config: ControllerConfig, states: FloatArray, sensing: Sensing, rng: Any) -> Any:
@@ -99,12 +104,17 @@ class Supervisor:
         self.setup, self.transport, self.rec, self.clock = setup, transport, rec, clock
         self.meter = Meter()
         self.inbox = Inbox(self.meter, clock)
+        self.latest = Latest(self.meter, setup.impairment)
         self.ready = Liveliness()
         self.running = False
+        self.failure: str | None = None
 
     def abort(self, reason: str) -> None:
         """End the run: every wait (for the agents, for a sample) raises ``reason``."""
+        if self.failure is None:
+            self.failure = reason
         self.inbox.fail(reason)
+        self.latest.fail(reason)
         self.ready.fail(reason)
 
     def run(
@@ -131,8 +141,9 @@ class Supervisor:
         setup, transport, rec, keys = self.setup, self.transport, self.rec, self.setup.keys
         n = setup.config.formation.n
         lively = Liveliness(self._gone)
+        store = self.latest if setup.timing == "realtime" else self.inbox
         for kind in ("cmd", "status"):
-            transport.subscribe(keys.of(kind) + "/*", self.inbox.subscriber(kind, keys.robot_of))
+            transport.subscribe(keys.of(kind) + "/*", store.subscriber(kind, keys.robot_of))
         got_all = threading.Event()
 
         def on_report(key: str, payload: bytes) -> None:
@@ -150,7 +161,8 @@ class Supervisor:
         self.ready.wait_for({str(i + 1) for i in range(n)}, setup.start_timeout, "the agents")
         rec.events.append({"event": "agents_ready", "at": self.clock(), "robots": n})
         try:
-            reason = _lockstep(self, stop, on_sample)
+            world = _realtime if setup.timing == "realtime" else _lockstep
+            reason = world(self, stop, on_sample)
         finally:
             self.running = False
         if reason == "completed" and not got_all.wait(setup.timeout):
@@ -164,7 +176,7 @@ class Supervisor:
         robot, setup = self.setup.keys.robot_of(key), self.setup
         try:
             hello = json.loads(payload)
-            theirs = (str(hello["scenario"]), int(hello["samples"]))
+            theirs = (str(hello["scenario"]), int(hello["samples"]), str(hello["timing"]))
         except (ValueError, KeyError, TypeError):
             self.abort(f"robot {robot}'s agent sent a hello that does not parse")
             return
@@ -173,6 +185,8 @@ class Supervisor:
                 f"robot {robot}'s agent runs another scenario (fingerprint {theirs[0][:12]}, "
                 f"this run's {setup.digest[:12]}); give every agent the same file"
             )
+        elif theirs[2] != setup.timing:
+            self.abort(f"robot {robot}'s agent runs --timing {theirs[2]}, this run {setup.timing}")
         elif theirs[1] != setup.samples:
             self.abort(
                 f"robot {robot}'s agent runs {theirs[1]} samples, this run {setup.samples}; give "
@@ -205,28 +219,17 @@ def run_supervisor(
 def _lockstep(
     sup: Supervisor, stop: threading.Event | None, on_sample: Callable[[int], None] | None
 ) -> str:
-    setup, transport, rec, meter = sup.setup, sup.transport, sup.rec, sup.meter
-    inbox, clock = sup.inbox, sup.clock
-    config, keys = setup.config, setup.keys
+    setup, rec, inbox = sup.setup, sup.rec, sup.inbox
+    config = setup.config
     n, model, dt = config.formation.n, config.model, config.period
-    sense = setup.sensing
-    rng = np.random.default_rng(sense.seed)
+    rng = np.random.default_rng(setup.sensing.seed)
     dm_read = any(robot_needs(config, i).path_velocity for i in range(n))
     states = np.array(setup.initial, dtype=np.float64)
-    pose = np.full(3, np.nan)
     for k in range(setup.samples):
         if stop is not None and stop.is_set():
             return "interrupted"
         t = k * dt
-        m, dm, _ = config.path.jet(t)
-        path = np.concatenate([m, dm if dm_read else np.full(2, np.nan)])
-        transport.publish(keys.of("path"), pack("path", k, clock(), path))
-        meter.on_send("path", record_size("path"))
-        measured = _measure(config, states, sense, rng)
-        for i in range(n):
-            pose[: model.state_dim] = measured[i]
-            transport.publish(keys.of("pose", i + 1), pack("pose", k, clock(), pose))
-            meter.on_send("pose", record_size("pose"))
+        measured = _publish_sample(sup, k, states, rng, dm_read)
         commands = np.empty((n, 2))
         statuses = np.empty((n, 9))
         for i in range(n):
@@ -243,4 +246,77 @@ def _lockstep(
             if not np.isfinite(states).all():
                 bad = int(np.flatnonzero(~np.isfinite(states).all(axis=1))[0]) + 1
                 raise TransportError(f"robot {bad}'s state is not finite at t = {t + dt:.3f} s")
+    return "completed"
+
+
+def _publish_sample(sup: Supervisor, k: int, states: FloatArray, rng: Any, dm_read: bool) -> Any:
+    """The path and every measured pose of sample ``k``; returns the measured states."""
+    setup, transport, meter, clock = sup.setup, sup.transport, sup.meter, sup.clock
+    config, keys = setup.config, setup.keys
+    m, dm, _ = config.path.jet(k * config.period)
+    path = np.concatenate([m, dm if dm_read else np.full(2, np.nan)])
+    transport.publish(keys.of("path"), pack("path", k, clock(), path))
+    meter.on_send("path", record_size("path"))
+    measured = _measure(config, states, setup.sensing, rng)
+    pose = np.full(3, np.nan)
+    for i in range(config.formation.n):
+        pose[: config.model.state_dim] = measured[i]
+        transport.publish(keys.of("pose", i + 1), pack("pose", k, clock(), pose))
+        meter.on_send("pose", record_size("pose"))
+    return measured
+
+
+def _realtime(
+    sup: Supervisor, stop: threading.Event | None, on_sample: Callable[[int], None] | None
+) -> str:
+    """The world on its own clock: tick at dt, the newest commands by half a period later."""
+    setup, rec, meter, store = sup.setup, sup.rec, sup.meter, sup.latest
+    config = setup.config
+    n, model, dt = config.formation.n, config.model, config.period
+    rng = np.random.default_rng(setup.sensing.seed)
+    dm_read = any(robot_needs(config, i).path_velocity for i in range(n))
+    states = np.array(setup.initial, dtype=np.float64)
+    commands = np.zeros((n, 2))  # a robot stands until its agent's first command
+    statuses = np.full((n, 9), np.nan)
+    used = np.full(n, -1)
+    oldest = max(1, round(setup.timeout / dt))
+    tick = time.monotonic()
+    for k in range(setup.samples):
+        if stop is not None and stop.is_set():
+            return "interrupted"
+        time.sleep(max(0.0, tick - time.monotonic()))
+        measured = _publish_sample(sup, k, states, rng, dm_read)
+        if k == 0:  # the start in lock-step: every agent's first command, then the clock
+            for i in range(n):
+                store.newer("cmd", i + 1, -1, setup.timeout, "the supervisor")
+                store.newer("status", i + 1, -1, setup.timeout, "the supervisor")
+            tick = time.monotonic()
+        time.sleep(max(0.0, tick + dt / 2 - time.monotonic()))  # the command deadline
+        if sup.failure is not None:
+            raise TransportError(sup.failure)
+        for i in range(n):
+            cmd, status = store.latest("cmd", i + 1), store.latest("status", i + 1)
+            if cmd is not None and cmd.k > used[i]:
+                commands[i], used[i] = cmd.values, cmd.k
+            if status is not None:
+                statuses[i] = status.values
+            if used[i] < k:
+                meter.on_late("cmd")  # this sample's command missed the deadline
+            if used[i] >= 0:
+                meter.on_age("cmd", k - int(used[i]))
+            if k - used[i] > oldest:
+                raise TransportError(
+                    f"robot {i + 1}'s agent sent no command for {setup.timeout:g} s "
+                    "(transport.timeout)"
+                )
+        rec.states.append(states)
+        rec.measured.append(measured)
+        rec.commands.append(commands.copy())
+        rec.statuses.append(statuses.copy())
+        if on_sample is not None:
+            on_sample(k)
+        if k < setup.samples - 1:
+            states = model.step(states, commands, dt)
+        tick += dt
+    sup.transport.publish(setup.keys.of("end"), b"")  # agents whose last poses were lost
     return "completed"

@@ -9,6 +9,8 @@ Keys (robots numbered 1..n as the paper's R_i)::
     formtrack/<fleet>/status/<i>    what R_i's agent computed (to the supervisor)
     formtrack/<fleet>/report/<i>    R_i's agent's message counts at its end (JSON)
     formtrack/<fleet>/failure/<i>   why R_i's agent stopped early (UTF-8 text)
+    formtrack/<fleet>/hello/<i>     R_i's agent's scenario fingerprint, samples, timing (JSON)
+    formtrack/<fleet>/end           the supervisor's end of a real-time run (empty)
     formtrack/<fleet>/alive/<who>   liveliness: an agent (``<i>``) or the supervisor (``source``)
     formtrack/<fleet>/ready/<who>   liveliness: subscribed and connected, ready for sample 0
 

@@ -52,7 +52,7 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     check_decentralised(scenario, args.timing)
     keys = _fleet(args, scenario)
-    setup = agent_setup(scenario, args.robot, keys, args.duration)
+    setup = agent_setup(scenario, args.robot, keys, args.duration, args.timing)
     spec = transport_spec(scenario)
     listen = _endpoints("--listen", args.listen, True) or spec.listen
     connect = _endpoints("--connect", args.connect, False) or spec.connect
@@ -123,7 +123,7 @@ def run_decentralised(args: argparse.Namespace) -> int:
     with _stop_on_signals(stop):
         result = launch(
             scenario, scenario_file, folder, keys, session, args.duration, stop,
-            spawn=local, start_timeout=30.0 if local else REMOTE_START,
+            spawn=local, start_timeout=60.0 if local else REMOTE_START, timing=args.timing,
         )  # fmt: skip
     metrics = _write_run(result, folder)
     if not args.quiet:
@@ -209,7 +209,7 @@ def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
         "--timing",
         choices=["lockstep", "realtime"],
         default="lockstep",
-        help="lockstep: each sample when its inputs arrived (realtime: not built yet)",
+        help="lockstep: each sample when its inputs arrived; realtime: each on its own clock",
     )
     parser.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
     parser.add_argument(
