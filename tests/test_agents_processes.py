@@ -172,6 +172,25 @@ def _stopped(folder: Path) -> Any:
     return launch(scenario, path, folder, Keys("stopped"), session, None, stop, None, request)
 
 
+def _hung(folder: Path) -> Any:
+    """A long gamma1 (exact) run whose robot 2 agent is SIGSTOPped at sample 10."""
+    spec = _spec("gamma1", "exact")
+    spec["name"], spec["simulation"]["t_final"] = "hung", 1000.0
+    scenario = load_scenario(spec)
+    path = folder / "scenario.yaml"
+    path.write_text(dump_yaml(scenario.to_dict(), sort_keys=False))
+    pids: list[int] = []
+
+    def freeze(k: int) -> None:
+        if k == 10:
+            os.kill(pids[1], signal.SIGSTOP)
+
+    return launch(
+        scenario, path, folder, Keys("hung"), open_supervisor(scenario),
+        on_started=pids.extend, on_sample=freeze,
+    )  # fmt: skip
+
+
 def _killed(folder: Path) -> Any:
     """A long gamma2 (exact) run whose robot 2 agent is SIGKILLed at sample 10."""
     spec = _spec("gamma2", "exact")
@@ -198,6 +217,7 @@ REMOTE_RUN = ("gamma1", "exact")
 def _build(law: str, velocities: str, folder: Path) -> Any:
     special = {
         "exp3": _exp3, "killed": _killed, "stopped": _stopped, "realtime": _realtime,
+        "hung": _hung,
         "tree20": lambda f: _launch(_tree20(), f),
     }  # fmt: skip
     if law in special:
@@ -217,7 +237,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Any]
     out: dict[tuple[str, str], Any] = {}
     errors: list[BaseException] = []
     waves = [
-        [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", ""), ("realtime", "")],
+        [*LAWS, ("exp3", ""), ("killed", ""), ("stopped", ""), ("realtime", ""), ("hung", "")],
         [("tree20", "")],
     ]
     folders = {
@@ -389,3 +409,14 @@ def test_realtime_processes_with_injected_delay_and_loss(runs: dict[Any, Any]) -
     lost = sum(sum(a["lost"].values()) for a in agents)
     assert 0 < lost < 0.3 * received  # the seeded 10 % (plus any real loss)
     assert all(a["sent"]["cmd"] >= 1 for a in agents)
+
+
+def test_a_hung_agent_is_gone_after_the_lease_and_named(runs: dict[Any, Any]) -> None:
+    """SIGSTOP: the agent's links stay open, so only Zenoh's lease (1 s) or the others'
+    transport.timeout (20 s here) can tell; the run stops naming it, and the frozen process
+    is killed by its pid once the others have left."""
+    result = runs[("hung", "")]
+    assert isinstance(result.error, TransportError)
+    assert "robot 2's agent" in result.stop_reason
+    killed = [e["robot"] for e in result.events if e["event"] == "agent_killed"]
+    assert killed == [2]

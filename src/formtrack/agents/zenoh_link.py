@@ -21,6 +21,8 @@ from formtrack.agents.transport import Handle, OnLiveliness, OnSample
 from formtrack.errors import FormtrackError, TransportError
 
 _HINT = "install the agents extra: pip install 'formtrack[agents]'"
+#: Zenoh's lease (ms): a peer silent this long is gone (its liveliness tokens with it).
+LEASE_MS = 1000
 
 
 def _zenoh() -> Any:
@@ -71,6 +73,10 @@ class ZenohTransport:
             conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
             conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
+            # A hung peer (SIGSTOP, a frozen computer) is declared gone after about a second
+            # (Zenoh's default lease is 10 s); a killed one is seen at once (its links close).
+            conf.insert_json5("transport/link/tx/lease", json.dumps(LEASE_MS))
+            conf.insert_json5("transport/link/tx/keep_alive", json.dumps(4))
             self._session = zenoh.open(conf)
         except zenoh.ZError as exc:
             where = ", ".join(listen) or ", ".join(connect) or "no endpoint"
