@@ -23,7 +23,8 @@ from formtrack.scenario.specs import (
     UnicycleRobotsSpec,
     WaypointsSpec,
 )
-from formtrack.scenario.transport import TransportSpec, endpoint_problem
+from formtrack.scenario.transport import check_transport
+from formtrack.scenario.tree import check_parents
 
 
 def _check_fleet(s: Scenario) -> None:
@@ -199,52 +200,6 @@ def check_scenario(s: Scenario) -> None:
             "simulation.method 'exact' needs a circle, line or lemniscate path, "
             f"got path.type '{p.type}'"
         )
-
-
-def check_parents(parents: list[int | None], n: int, have: str) -> None:
-    """``formation.parents``: one entry per robot, robot numbers 1..n or null, one leader,
-    every robot reaching it (no cycle); ``have`` says where n comes from.
-
-    Raises
-    ------
-    ScenarioError
-        Naming the robot (R_i, 1-based as in the paper) and the rule.
-    """
-    if len(parents) != n:
-        raise ScenarioError(
-            f"formation.parents has {len(parents)} entr{'y' if len(parents) == 1 else 'ies'} "
-            f"but {have}; expected {n} (one per robot, null for the leader)"
-        )
-    for i, p in enumerate(parents):
-        if p is not None and not 1 <= p <= n:
-            raise ScenarioError(
-                f"formation.parents[{i}]: R{i + 1} must follow a robot 1..{n} (or null for the "
-                f"leader), got {p}"
-            )
-        if p == i + 1:
-            raise ScenarioError(f"formation.parents[{i}]: R{i + 1} cannot follow itself, got {p}")
-    leaders = [i + 1 for i, p in enumerate(parents) if p is None]
-    if len(leaders) != 1:
-        got = "none" if not leaders else f"{len(leaders)}: " + ", ".join(f"R{r}" for r in leaders)
-        raise ScenarioError(f"formation.parents must have exactly one leader (null), got {got}")
-    # Walk up from each robot not yet known to reach the leader; each robot is walked once.
-    reaches = [False] * (n + 1)
-    reaches[leaders[0]] = True
-    for start in range(1, n + 1):
-        trail: dict[int, None] = {}
-        r: int | None = start
-        while r is not None and not reaches[r] and r not in trail:
-            trail[r] = None
-            r = parents[r - 1]
-        if r is not None and r in trail:
-            walk = list(trail)
-            loop = [*walk[walk.index(r) :], r]
-            raise ScenarioError(
-                f"formation.parents: R{start} never reaches the leader R{leaders[0]}; "
-                f"{' -> '.join(f'R{x}' for x in loop)} is a cycle"
-            )
-        for x in trail:
-            reaches[x] = True
 
 
 _PATH_PROBLEMS: dict[tuple[str, float], str | None] = {}
@@ -498,24 +453,4 @@ def check_calibration(c: CalibrationSpec) -> None:
     if c.resolution is not None and len(c.resolution) != 2:
         raise ScenarioError(
             f"calibration.resolution must be [width, height] in pixels, got {show(c.resolution)}"
-        )
-
-
-def check_transport(spec: TransportSpec) -> None:
-    """The rules of ``transport`` that span fields.
-
-    Raises
-    ------
-    ScenarioError
-        Naming the endpoint (``transport.listen[0]``), the rule and the value.
-    """
-    for key, endpoints in (("listen", spec.listen), ("connect", spec.connect)):
-        for i, text in enumerate(endpoints):
-            problem = endpoint_problem(text, listening=key == "listen")
-            if problem is not None:
-                raise ScenarioError(f"transport.{key}[{i}] {problem}, got {show(text)}")
-    if spec.mode == "client" and not spec.connect:
-        raise ScenarioError(
-            "transport.mode 'client' needs transport.connect (the Zenoh router to talk "
-            "through), got no endpoint"
         )

@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
+from formtrack.errors import ScenarioError
 from formtrack.scenario.specs import Count, NonNegative, Positive, _Spec
 
 #: Zenoh's link protocols whose address is ``host:port``.
@@ -64,3 +65,23 @@ def endpoint_problem(text: str, listening: bool) -> str | None:
     if not (port.isdigit() and low <= int(port) <= 65535):
         return f"must end in a port {low}-65535"
     return None
+
+
+def check_transport(spec: TransportSpec) -> None:
+    """The rules of ``transport`` that span fields.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the endpoint (``transport.listen[0]``), the rule and the value.
+    """
+    for key, endpoints in (("listen", spec.listen), ("connect", spec.connect)):
+        for i, text in enumerate(endpoints):
+            problem = endpoint_problem(text, listening=key == "listen")
+            if problem is not None:
+                raise ScenarioError(f"transport.{key}[{i}] {problem}, got {text!r}")
+    if spec.mode == "client" and not spec.connect:
+        raise ScenarioError(
+            "transport.mode 'client' needs transport.connect (the Zenoh router to talk "
+            "through), got no endpoint"
+        )
