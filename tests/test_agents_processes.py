@@ -377,6 +377,8 @@ def test_a_killed_agent_stops_the_run_and_is_named(runs: dict[Any, Any]) -> None
     assert exits[2] == -signal.SIGKILL
     reports = {a["robot"]: a for a in result.communication["agents"]}
     assert reports[2]["reported"] is False
+    for i in (1, 3):  # the others sent their counts before they left
+        assert reports[i]["complete"] is False and reports[i]["sent"]["cmd"] >= 10
 
 
 def test_a_stop_request_ends_the_run_after_the_sample(runs: dict[Any, Any]) -> None:

@@ -171,6 +171,8 @@ def run_agent(setup: AgentSetup, transport: Transport, clock: Clock = time.time)
         # a token's end ahead of data, and the supervisor should hear the cause (a follower
         # that lost its parent names the parent) rather than see this agent go first.
         transport.publish(keys.of("failure", me), str(exc).encode())
+        partial = meter.report(me, setup.samples * setup.config.period)
+        transport.publish(keys.of("report", me), json.dumps(partial | {"complete": False}).encode())
         lively.wait_gone("source", FAILURE_LINGER)
         raise
 
@@ -187,8 +189,11 @@ def _run(
     me = i + 1
     watched = _peers(setup)
     _subscribe(setup, transport, inbox)
-    if isinstance(inbox, Latest):
+    if isinstance(inbox, Latest):  # real time: the end of the run, however it ended
         transport.subscribe(keys.of("end"), inbox.finish)
+    else:  # lock-step: an end before the last sample is the supervisor's stop
+        stopped = f"{setup.name}: the supervisor ended the run"
+        transport.subscribe(keys.of("end"), lambda key, payload: inbox.fail(stopped))
     transport.watch_liveliness(keys.alive("*"), lively.changed)
     transport.declare_token(keys.alive(me))
     lively.wait_for(watched, START_TIMEOUT, setup.name)

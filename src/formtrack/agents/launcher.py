@@ -80,6 +80,7 @@ def _idle(robot: int) -> dict[str, Any]:
         "bytes_sent": 0,
         "bytes_received": 0,
         "latency_ms": {"p50": None, "p99": None, "max": None},
+        "complete": False,
         "reported": False,
     }
 

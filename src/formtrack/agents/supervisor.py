@@ -36,6 +36,9 @@ from formtrack.errors import TransportError
 from formtrack.models import UnicycleModel
 from formtrack.sensing import Sensing, measure_points, measure_poses
 
+#: How long a run that ends early waits for the counts of the agents still alive (s).
+LAST_REPORTS = 1.0
+
 
 @dataclass
 class Recording:
@@ -147,7 +150,7 @@ class Supervisor:
         got_all = threading.Event()
 
         def on_report(key: str, payload: bytes) -> None:
-            rec.reports[keys.robot_of(key)] = json.loads(payload)
+            rec.reports[keys.robot_of(key)] = {"complete": True} | json.loads(payload)
             if len(rec.reports) == n:
                 got_all.set()
 
@@ -163,13 +166,30 @@ class Supervisor:
         try:
             world = _realtime if setup.timing == "realtime" else _lockstep
             reason = world(self, stop, on_sample)
+        except TransportError:
+            self.running = False
+            self._last_reports(lively)
+            raise
         finally:
             self.running = False
+        if reason != "completed":
+            self._last_reports(lively)
         if reason == "completed" and not got_all.wait(setup.timeout):
             missing = sorted(set(range(1, n + 1)) - set(rec.reports))
             rec.events.append({"event": "reports_missing", "robots": missing})
         rec.source = self.meter.report("source", setup.samples * setup.config.period)
         return reason
+
+    def _last_reports(self, lively: Liveliness) -> None:
+        """A run that ends early: tell the agents (``end``) and give those still alive a
+        moment to send their counts."""
+        self.transport.publish(self.setup.keys.of("end"), b"")
+        deadline = time.monotonic() + LAST_REPORTS
+        while time.monotonic() < deadline:
+            alive = {int(w) for w in lively.alive if w.isdigit()}
+            if alive <= set(self.rec.reports):
+                return
+            time.sleep(0.01)
 
     def _hello(self, key: str, payload: bytes) -> None:
         """An agent says which scenario and how many samples it runs: they must be ours."""
