@@ -156,7 +156,8 @@ def _realtime(folder: Path) -> Any:
 
 
 def _stopped(folder: Path) -> Any:
-    """A long run whose stop request (what SIGINT sets) comes after sample 10."""
+    """A long run whose stop request (what SIGINT sets) comes after sample 10, its three
+    agents packed in one process."""
     spec = _spec("gamma1", "approximate")
     spec["name"], spec["simulation"]["t_final"] = "stopped", 1000.0
     scenario = load_scenario(spec)
@@ -169,7 +170,9 @@ def _stopped(folder: Path) -> Any:
             stop.set()
 
     session = open_supervisor(scenario)
-    return launch(scenario, path, folder, Keys("stopped"), session, None, stop, None, request)
+    # The three agents in one process (each its own Zenoh session).
+    keys = Keys("stopped")
+    return launch(scenario, path, folder, keys, session, None, stop, None, request, per_process=3)
 
 
 def _hung(folder: Path) -> Any:
@@ -383,6 +386,9 @@ def test_a_killed_agent_stops_the_run_and_is_named(runs: dict[Any, Any]) -> None
 
 def test_a_stop_request_ends_the_run_after_the_sample(runs: dict[Any, Any]) -> None:
     result = runs[("stopped", "")]
+    started = next(e for e in result.events if e["event"] == "agents_started")
+    assert len(started["pids"]) == 1  # --agents-per-process 3: one process
+    assert all(a["complete"] is False for a in result.communication["agents"])
     assert result.stop_reason in ("interrupted", "interrupted (a stop signal)")
     assert result.trajectory is not None and result.trajectory.t.shape[0] in (11, 12)
     events = [e["event"] for e in result.events]

@@ -85,8 +85,20 @@ def _idle(robot: int) -> dict[str, Any]:
     }
 
 
+def _who(group: list[int]) -> str:
+    """``robot 3's agent`` or ``the agents of robots 4-6``, and its log file."""
+    if len(group) == 1:
+        return f"robot {group[0]}'s agent"
+    return f"the agents of robots {group[0]}-{group[-1]}"
+
+
+def _log_name(group: list[int]) -> str:
+    return f"agent-{group[0]}.log" if len(group) == 1 else f"agents-{group[0]}-{group[-1]}.log"
+
+
 def _watch(
     procs: list[subprocess.Popen[bytes]],
+    groups: list[list[int]],
     sup: Supervisor,
     done: threading.Event,
     stop: threading.Event | None,
@@ -97,12 +109,11 @@ def _watch(
         if stop is not None and stop.is_set():
             sup.abort("interrupted (a stop signal)")
             return
-        for i, p in enumerate(procs):
+        for group, p in zip(groups, procs, strict=True):
             rc = p.poll()
             if rc is not None and not done.is_set():
-                sup.abort(
-                    f"robot {i + 1}'s agent exited with status {rc} (see agents/agent-{i + 1}.log)"
-                )
+                log = f"agents/{_log_name(group)}"
+                sup.abort(f"{_who(group)} exited with status {rc} (see {log})")
                 return
 
 
@@ -155,8 +166,9 @@ def launch(
     spawn: bool = True,
     start_timeout: float = 60.0,
     timing: str = "lockstep",
+    per_process: int = 1,
 ) -> LaunchResult:
-    """Run ``scenario`` decentralised: one agent process per robot, lock-step.
+    """Run ``scenario`` decentralised: one agent process per robot (or per ``per_process``).
 
     Parameters
     ----------
@@ -173,6 +185,8 @@ def launch(
         hosts, connecting to the supervisor's endpoints) and the supervisor waits for them
     start_timeout : longest wait for every agent to be ready (s)
     timing : ``"lockstep"`` or ``"realtime"``
+    per_process : agents per process (robots in order; each agent keeps its own Zenoh
+        session, so they still talk only through Zenoh)
     """
     transport, listen = session.transport, session.listen
     setup = dataclasses.replace(
@@ -184,16 +198,20 @@ def launch(
     logs_dir.mkdir(parents=True, exist_ok=True)
     connect = [local_endpoint(e) for e in listen]
     procs: list[subprocess.Popen[bytes]] = []
+    groups: list[list[int]] = []
     logs: list[IO[bytes]] = []
     done = threading.Event()
     reason, error = "completed", None
     rec.events.append({"event": "start", "at": time.time(), "robots": scenario.n_robots})
     try:
-        for i in range(1, scenario.n_robots + 1 if spawn else 1):
-            logs.append(open(logs_dir / f"agent-{i}.log", "wb"))  # noqa: SIM115 - closed below
+        robots = list(range(1, scenario.n_robots + 1)) if spawn else []
+        groups = [robots[j : j + per_process] for j in range(0, len(robots), per_process)]
+        for group in groups:
+            logs.append(open(logs_dir / _log_name(group), "wb"))  # noqa: SIM115 - closed below
             cmd = [sys.executable, "-m", "formtrack", "agent", str(scenario_file)]
-            cmd += ["--robot", str(i), "--fleet", keys.fleet, "--listen", "tcp/127.0.0.1:0"]
-            cmd += [a for e in connect for a in ("--connect", e)] + ["--timing", timing]
+            cmd += [a for r in group for a in ("--robot", str(r))]
+            cmd += ["--fleet", keys.fleet, "--listen", "tcp/127.0.0.1:0", "--timing", timing]
+            cmd += [a for e in connect for a in ("--connect", e)]
             if duration is not None:
                 cmd += ["--duration", repr(duration)]
             procs.append(
@@ -210,14 +228,15 @@ def launch(
         rec.events.append({"event": "agents_started", "pids": [p.pid for p in procs]})
         if on_started is not None:
             on_started([p.pid for p in procs])
-        threading.Thread(target=_watch, args=(procs, sup, done, stop), daemon=True).start()
+        watch = (procs, groups, sup, done, stop)
+        threading.Thread(target=_watch, args=watch, daemon=True).start()
         reason = sup.run(stop, on_sample)
     except TransportError as exc:
         reason, error = str(exc), exc
     finally:
         done.set()
         transport.close()
-        _reap(procs, rec)
+        _reap(procs, groups, rec)
         for log in logs:
             log.close()
     rec.events.append({"event": "stop", "at": time.time(), "reason": reason})
@@ -236,15 +255,16 @@ def agent_environment() -> dict[str, str]:
     return env
 
 
-def _reap(procs: list[subprocess.Popen[bytes]], rec: Recording) -> None:
+def _reap(procs: list[subprocess.Popen[bytes]], groups: list[list[int]], rec: Recording) -> None:
     """Wait for the agents to leave; kill (by pid) those still running after the grace."""
     deadline = time.monotonic() + GRACE
-    for i, p in enumerate(procs):
+    for group, p in zip(groups, procs, strict=False):
+        who = {"robot": group[0]} | ({"robots": group} if len(group) > 1 else {})
         try:
             p.wait(max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
-            rec.events.append({"event": "agent_killed", "robot": i + 1, "at": time.time()})
+            rec.events.append({"event": "agent_killed", **who, "at": time.time()})
         if p.returncode not in (0, None):
-            rec.events.append({"event": "agent_exit", "robot": i + 1, "status": p.returncode})
+            rec.events.append({"event": "agent_exit", **who, "status": p.returncode})

@@ -52,20 +52,52 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     check_decentralised(scenario, args.timing)
     keys = _fleet(args, scenario)
-    setup = agent_setup(scenario, args.robot, keys, args.duration, args.timing)
+    if len(set(args.robot)) != len(args.robot):
+        raise ScenarioError(f"--robot lists a robot twice, got {args.robot}")
+    setups = [agent_setup(scenario, r, keys, args.duration, args.timing) for r in args.robot]
     spec = transport_spec(scenario)
     listen = _endpoints("--listen", args.listen, True) or spec.listen
     connect = _endpoints("--connect", args.connect, False) or spec.connect
     from formtrack.agents.zenoh_link import ZenohTransport
 
-    transport = ZenohTransport(args.mode or spec.mode, listen, connect, spec.scouting, setup.name)
+    # Each agent its own session (they talk only through Zenoh, in one process or not); all
+    # are opened before any runs, so a port in use stops them all before anything moves.
+    transports: list[Any] = []
     try:
-        report = run_agent(setup, transport)
+        for setup in setups:
+            mode = args.mode or spec.mode
+            transports.append(ZenohTransport(mode, listen, connect, spec.scouting, setup.name))
+        reports = _run_agents(run_agent, setups, transports)
     finally:
-        transport.close()
+        for transport in transports:
+            transport.close()
     if not args.quiet:
-        print(json.dumps(report))
+        for report in reports:
+            print(json.dumps(report))
     return 0
+
+
+def _run_agents(run: Any, setups: list[Any], transports: list[Any]) -> list[Any]:
+    """Run the agents, one a thread; the first failure is the command's."""
+    if len(setups) == 1:
+        return [run(setups[0], transports[0])]
+    results: dict[int, Any] = {}
+    errors: list[BaseException] = []
+
+    def one(j: int) -> None:
+        try:
+            results[j] = run(setups[j], transports[j])
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=one, args=(j,)) for j in range(len(setups))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]
+    return [results[j] for j in range(len(setups))]
 
 
 def _new_folder(out: Path | None, name: str) -> Path:
@@ -95,6 +127,8 @@ def run_decentralised(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     check_decentralised(scenario, args.timing)
     keys = _fleet(args, scenario)
+    if args.agents_per_process < 1:
+        raise ScenarioError(f"--agents-per-process must be >= 1, got {args.agents_per_process}")
     if args.remote_agents and (scenario.transport is None or not scenario.transport.listen):
         raise ScenarioError(
             "--remote-agents needs transport.listen in the scenario (an endpoint the agents' "
@@ -124,6 +158,7 @@ def run_decentralised(args: argparse.Namespace) -> int:
         result = launch(
             scenario, scenario_file, folder, keys, session, args.duration, stop,
             spawn=local, start_timeout=60.0 if local else REMOTE_START, timing=args.timing,
+            per_process=args.agents_per_process,
         )  # fmt: skip
     metrics = _write_run(result, folder)
     if not args.quiet:
@@ -213,6 +248,13 @@ def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
     parser.add_argument(
+        "--agents-per-process",
+        type=int,
+        default=1,
+        metavar="K",
+        help="pack K agents into each process (each keeps its own Zenoh session)",
+    )
+    parser.add_argument(
         "--remote-agents",
         action="store_true",
         help="start no agent here: wait for `formtrack agent` on other hosts (transport.listen)",
@@ -223,7 +265,14 @@ def add_agent_parser(sub: Any) -> None:
     """Add ``agent`` to the ``formtrack`` sub-parsers."""
     ag = sub.add_parser("agent", help="run robot I's agent of a decentralised run")
     ag.add_argument("scenario", help="scenario YAML file or preset name")
-    ag.add_argument("--robot", type=int, required=True, metavar="I", help="robot number 1..n")
+    ag.add_argument(
+        "--robot",
+        type=int,
+        action="append",
+        required=True,
+        metavar="I",
+        help="robot number 1..n (repeat it to run several agents in this process)",
+    )
     ag.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
     ag.add_argument("--listen", action="append", metavar="ENDPOINT", help="e.g. tcp/0.0.0.0:7447")
     ag.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/host:7447")
