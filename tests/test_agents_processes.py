@@ -428,3 +428,15 @@ def test_a_hung_agent_is_gone_after_the_lease_and_named(runs: dict[Any, Any]) ->
     assert "robot 2's agent" in result.stop_reason
     killed = [e["robot"] for e in result.events if e["event"] == "agent_killed"]
     assert killed == [2]
+
+
+def test_decentralised_options_without_decentralised_are_refused(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["live", "paper-exp3-sampled", "--emulate", "--timing", "realtime"]) == 2
+    assert capsys.readouterr().err == (
+        "formtrack: error: --timing applies to formtrack live --decentralised\n"
+    )
+    argv = ["live", "paper-exp3-sampled", "--decentralised", "--agents-per-process", "0"]
+    assert main(argv) == 2
+    assert "--agents-per-process must be >= 1, got 0" in capsys.readouterr().err

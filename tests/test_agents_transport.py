@@ -59,6 +59,7 @@ def test_a_transport_section_is_read() -> None:
         ({"tiemout": 1}, r"^unknown key 'tiemout' in transport; did you mean 'timeout'\?$"),
         ({"drop_rate": 1.0}, r"^transport\.drop_rate must be < 1, got 1$"),
         ({"timeout": 0}, r"^transport\.timeout must be > 0, got 0$"),
+        ({"lease": 0.01}, r"^transport\.lease must be >= 0\.1, got 0\.01$"),
     ],
 )
 def test_bad_transport_config_is_one_line(transport: dict[str, Any], message: str) -> None:

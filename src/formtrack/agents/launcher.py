@@ -140,7 +140,8 @@ def open_supervisor(scenario: Scenario) -> SupervisorSession:
     def session(listen: list[str]) -> SupervisorSession:
         what = "the supervisor"
         return SupervisorSession(
-            ZenohTransport(spec.mode, listen, spec.connect, spec.scouting, what), listen
+            ZenohTransport(spec.mode, listen, spec.connect, spec.scouting, what, spec.lease),
+            listen,
         )
 
     if spec.listen:

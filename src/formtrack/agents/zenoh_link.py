@@ -49,6 +49,7 @@ class ZenohTransport:
     listen, connect : Zenoh endpoints (``tcp/127.0.0.1:7447``)
     scouting : multicast scouting on
     what : who opens it, for the error message (``"robot 2's agent"``)
+    lease : Zenoh's lease (s; ``transport.lease``)
 
     Raises
     ------
@@ -63,6 +64,7 @@ class ZenohTransport:
         connect: Sequence[str] = (),
         scouting: bool = False,
         what: str = "transport",
+        lease: float = LEASE_MS / 1000.0,
     ) -> None:
         zenoh = _zenoh()
         with contextlib.suppress(Exception):  # already initialised in this process
@@ -73,9 +75,9 @@ class ZenohTransport:
             conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
             conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(scouting)))
-            # A hung peer (SIGSTOP, a frozen computer) is declared gone after about a second
-            # (Zenoh's default lease is 10 s); a killed one is seen at once (its links close).
-            conf.insert_json5("transport/link/tx/lease", json.dumps(LEASE_MS))
+            # A hung peer (SIGSTOP, a frozen computer) is declared gone after the lease (1 s by
+            # default; Zenoh's own is 10 s); a killed one is seen at once (its links close).
+            conf.insert_json5("transport/link/tx/lease", json.dumps(round(lease * 1000)))
             conf.insert_json5("transport/link/tx/keep_alive", json.dumps(4))
             self._session = zenoh.open(conf)
         except zenoh.ZError as exc:

@@ -66,7 +66,10 @@ def _cmd_agent(args: argparse.Namespace) -> int:
     try:
         for setup in setups:
             mode = args.mode or spec.mode
-            transports.append(ZenohTransport(mode, listen, connect, spec.scouting, setup.name))
+            name = setup.name
+            transports.append(
+                ZenohTransport(mode, listen, connect, spec.scouting, name, spec.lease)
+            )
         reports = _run_agents(run_agent, setups, transports)
     finally:
         for transport in transports:
@@ -124,6 +127,9 @@ def run_decentralised(args: argparse.Namespace) -> int:
             "--decentralised --emulate is not built yet (the agents drive simulated robots); "
             "leave out --emulate"
         )
+    args.timing = args.timing or "lockstep"
+    if args.agents_per_process is None:
+        args.agents_per_process = 1
     scenario = load_scenario(args.scenario)
     check_decentralised(scenario, args.timing)
     keys = _fleet(args, scenario)
@@ -233,6 +239,23 @@ def _summary(metrics: dict[str, Any], folder: Path) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
+DECENTRALISED_ONLY = ("timing", "fleet", "agents_per_process", "remote_agents")
+
+
+def refuse_decentralised_options(args: argparse.Namespace) -> None:
+    """``formtrack live`` without ``--decentralised``: its options are an error, not ignored.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first such option given.
+    """
+    for key in DECENTRALISED_ONLY:
+        if getattr(args, key, None) not in (None, False):
+            flag = "--" + key.replace("_", "-")
+            raise ScenarioError(f"{flag} applies to formtrack live --decentralised")
+
+
 def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
     """``--decentralised``, ``--timing`` and ``--fleet`` of ``formtrack live``."""
     parser.add_argument(
@@ -243,14 +266,14 @@ def add_decentralised_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timing",
         choices=["lockstep", "realtime"],
-        default="lockstep",
+        default=None,
         help="lockstep: each sample when its inputs arrived; realtime: each on its own clock",
     )
     parser.add_argument("--fleet", default=None, help="the fleet's key chunk (default its name)")
     parser.add_argument(
         "--agents-per-process",
         type=int,
-        default=1,
+        default=None,
         metavar="K",
         help="pack K agents into each process (each keeps its own Zenoh session)",
     )

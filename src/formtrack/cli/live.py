@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack.cli._common import Parser, positive, run_command
-from formtrack.cli.agents import add_decentralised_options
+from formtrack.cli.agents import add_decentralised_options, refuse_decentralised_options
 from formtrack.errors import FormtrackError
 
 
@@ -91,6 +91,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         from formtrack.cli.agents import run_decentralised
 
         return run_decentralised(args)
+    refuse_decentralised_options(args)
     from formtrack.runtime.process import StartInterrupted, StopRequest, stop_on_signals
 
     # The stop signals are handled from the very start: one that arrives while the run is

@@ -33,6 +33,8 @@ class TransportSpec(_Spec):
     scouting : multicast scouting (agents on one LAN find each other without ``connect``)
     delay_ms, drop_rate, seed : an injected delay and a seeded loss on every link
     timeout : longest wait for a sample's inputs before the agent stops its robot (s)
+    lease : Zenoh's lease (s): a peer silent this long is gone, its liveliness tokens with it
+        (a hung agent is noticed after it; raise it for many agents on few loaded cores)
     """
 
     mode: Literal["peer", "client"] = "peer"
@@ -43,6 +45,7 @@ class TransportSpec(_Spec):
     drop_rate: Annotated[float, Field(strict=True, ge=0, lt=1)] = 0.0
     seed: Count = 1
     timeout: Positive = 2.0
+    lease: Annotated[float, Field(strict=True, ge=0.1, le=60)] = 1.0
 
 
 def endpoint_problem(text: str, listening: bool) -> str | None:
