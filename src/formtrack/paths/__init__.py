@@ -8,6 +8,17 @@ the frequency-domain analysis use.
 from formtrack.paths.analytic import Circle, Lemniscate, Line
 from formtrack.paths.base import Path, PolyHarmonic
 from formtrack.paths.formula import Formula
+from formtrack.paths.operator import OperatorPath, Recorded
 from formtrack.paths.spline import Waypoints
 
-__all__ = ["Circle", "Formula", "Lemniscate", "Line", "Path", "PolyHarmonic", "Waypoints"]
+__all__ = [
+    "Circle",
+    "Formula",
+    "Lemniscate",
+    "Line",
+    "OperatorPath",
+    "Path",
+    "PolyHarmonic",
+    "Recorded",
+    "Waypoints",
+]

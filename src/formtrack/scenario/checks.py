@@ -20,6 +20,7 @@ from formtrack.scenario.specs import (
     ExpressionSpec,
     LemniscateSpec,
     LineSpec,
+    RecordedSpec,
     UnicycleRobotsSpec,
     WaypointsSpec,
 )
@@ -148,6 +149,8 @@ def check_scenario(s: Scenario) -> None:
     p = s.path
     if isinstance(p, WaypointsSpec):
         _check_waypoints(p)
+    if isinstance(p, RecordedSpec):
+        _check_recorded(p)
     if isinstance(p, ExpressionSpec):
         for axis in ("x", "y"):
             try:
@@ -288,6 +291,28 @@ def _check_waypoints(p: WaypointsSpec) -> None:
         raise ScenarioError(
             f"path.ends 'periodic' needs the first and last points equal, got {show(p.points[0])} "
             f"and {show(p.points[-1])}"
+        )
+
+
+def _check_recorded(p: RecordedSpec) -> None:
+    if len(p.times) != len(p.points):
+        raise ScenarioError(
+            f"path.times has {len(p.times)} entries but path.points has {len(p.points)}; "
+            "they must match"
+        )
+    if p.velocities is not None and len(p.velocities) != len(p.times):
+        raise ScenarioError(
+            f"path.times has {len(p.times)} entries but path.velocities has "
+            f"{len(p.velocities)}; they must match"
+        )
+    if not p.times:
+        raise ScenarioError("path.times must have at least 1 sample, got none")
+    d = np.diff(p.times)
+    if np.any(d <= 0):
+        i = int(np.flatnonzero(d <= 0)[0]) + 1
+        raise ScenarioError(
+            f"path.times must be strictly increasing, got {show(p.times[i])} "
+            f"after {show(p.times[i - 1])}"
         )
 
 

@@ -27,7 +27,9 @@ from formtrack.scenario.specs import (
     LayoutSpec,
     LemniscateSpec,
     LineSpec,
+    OperatorSpec,
     PointRobotsSpec,
+    RecordedSpec,
     SafetySpec,
     SensingSpec,
     SimulationSpec,
@@ -51,6 +53,8 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "path.lemniscate": LemniscateSpec,
     "path.waypoints": WaypointsSpec,
     "path.expression": ExpressionSpec,
+    "path.operator": OperatorSpec,
+    "path.recorded": RecordedSpec,
     "live": LiveSpec,
     "live.camera": CameraSpec,
     "live.tracker": TrackerSpec,
@@ -60,7 +64,7 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "live.emulate": EmulateSpec,
     "calibration": CalibrationSpec,
 }
-PATH_TYPES = ("circle", "line", "lemniscate", "waypoints", "expression")
+PATH_TYPES = ("circle", "line", "lemniscate", "waypoints", "expression", "operator", "recorded")
 
 
 def describe(err: Mapping[str, Any]) -> str:

@@ -11,6 +11,7 @@ from formtrack.formation import Formation
 from formtrack.laws import Law
 from formtrack.models import PointModel, RobotModel, UnicycleModel
 from formtrack.paths import Circle, Formula, Lemniscate, Line, Path, Waypoints
+from formtrack.paths.operator import OperatorPath, Recorded
 from formtrack.scenario.live import LiveSpec
 from formtrack.scenario.specs import (
     CircleSpec,
@@ -18,7 +19,9 @@ from formtrack.scenario.specs import (
     FormationSpec,
     LemniscateSpec,
     LineSpec,
+    OperatorSpec,
     PathSpec,
+    RecordedSpec,
     RobotsSpec,
     SafetySpec,
     SensingSpec,
@@ -75,7 +78,38 @@ class Scenario(_Spec):
             return Lemniscate(np.array(p.center), p.size, p.omega)
         if isinstance(p, WaypointsSpec):
             return Waypoints(np.array(p.times), np.array(p.points), p.ends)
+        if isinstance(p, OperatorSpec):
+            return OperatorPath(np.array(p.start), p.max_speed, p.max_accel)
+        if isinstance(p, RecordedSpec):
+            vel = None if p.velocities is None else np.array(p.velocities)
+            return Recorded(np.array(p.times), np.array(p.points), vel)
         return Formula.parse(p.x, p.y)
+
+    def with_path(self, path: Path, t_final: float | None = None) -> Scenario:
+        """This scenario with ``path`` written out as its ``path`` section (an operator's run
+        as ``type: recorded``), and ``simulation.t_final`` if given.
+
+        Raises
+        ------
+        ScenarioError
+            The path has no scenario form (only :class:`~formtrack.paths.operator.Recorded`
+            and :class:`~formtrack.paths.operator.OperatorPath` do, here).
+        """
+        from formtrack.errors import ScenarioError
+
+        if isinstance(path, OperatorPath):
+            path = path.recorded()
+        if not isinstance(path, Recorded):
+            raise ScenarioError(f"a {type(path).__name__} path has no recorded form")
+        vel = None if path.velocities is None else path.velocities.tolist()
+        spec = RecordedSpec(
+            type="recorded", times=path.times.tolist(), points=path.points.tolist(),
+            velocities=vel,
+        )  # fmt: skip
+        update: dict[str, Any] = {"path": spec}
+        if t_final is not None:
+            update["simulation"] = self.simulation.model_copy(update={"t_final": t_final})
+        return self.model_copy(update=update)
 
     def build_law(self) -> Law:
         """The control law with its gains."""

@@ -135,8 +135,44 @@ class ExpressionSpec(_Spec):
     y: str
 
 
+#: Fastest operator reference and its largest acceleration (m/s, m/s^2): far beyond any lab
+#: robot, small enough that a shaped path stays in :data:`formtrack.paths.check.MAX_PATH_VALUE`.
+MAX_OPERATOR_SPEED = 1e3
+
+
+class OperatorSpec(_Spec):
+    """``path: {type: operator, start, max_speed, max_accel}``: m(t) made online by an
+    operator (``formtrack console``), shaped so |dm/dt| <= max_speed, |d2m/dt2| <= max_accel.
+
+    Run offline (``formtrack run``), no operator gives input and the reference holds still at
+    ``start``.
+    """
+
+    type: Literal["operator"]
+    start: Vec2 = [0.0, 0.0]
+    max_speed: Annotated[float, Field(strict=True, gt=0, le=MAX_OPERATOR_SPEED)] = 0.1
+    max_accel: Annotated[float, Field(strict=True, gt=0, le=MAX_OPERATOR_SPEED)] = 0.2
+
+
+class RecordedSpec(_Spec):
+    """``path: {type: recorded, times, points, velocities}``: a recorded m(t) (an operator's
+    run): cubic Hermite through the samples with their velocities (exact for the shaper's
+    paths), or piecewise linear without ``velocities``; the end points hold outside."""
+
+    type: Literal["recorded"]
+    times: list[Num]
+    points: list[Vec2]
+    velocities: list[Vec2] | None = None
+
+
 PathSpec = Annotated[
-    CircleSpec | LineSpec | LemniscateSpec | WaypointsSpec | ExpressionSpec,
+    CircleSpec
+    | LineSpec
+    | LemniscateSpec
+    | WaypointsSpec
+    | ExpressionSpec
+    | OperatorSpec
+    | RecordedSpec,
     Field(discriminator="type"),
 ]
 
