@@ -190,7 +190,7 @@ BAD: list[tuple[str, Any, str]] = [
     (
         "path.type",
         "circl",
-        "path.type must be one of circle, line, lemniscate, waypoints, expression, got 'circl'; did you mean 'circle'?",
+        "path.type must be one of circle, line, lemniscate, waypoints, expression, operator, recorded, got 'circl'; did you mean 'circle'?",
     ),
     ("path.type", _DELETE, "path.type is required (one of circle, line"),
     ("path.raduis", 1, "unknown key 'raduis' in path; did you mean 'radius'?"),

@@ -231,3 +231,48 @@ def _neighbour_velocities(
     if config.shares_commands:  # the oldest command kept; zeros before the first sample
         return shared, shared[0] if shared else np.zeros((config.formation.n, 2))
     return shared, None
+
+
+def carry_state(
+    old: ControllerConfig, new: ControllerConfig, state: ControllerState
+) -> ControllerState:
+    """The memory of ``old`` carried over to ``new`` between two samples (a law, a gain, tau or
+    the offsets changed during a run, e.g. from the operator console).
+
+    The filters keep their states where both estimate the same signal (changing tau alone
+    keeps every filter); a filter ``new`` adds starts at the last measured position (or the
+    path's last sample), so its first estimate is the displacement since then over
+    ``tau + dt``, without the kick of an empty filter. gamma2's communication line restarts
+    when what it carries changes; the last commands are kept (a dropped frame holds them).
+
+    Parameters
+    ----------
+    old, new : the controller before and after the change (the same robots)
+    state : ``old``'s memory after its last sample
+
+    Raises
+    ------
+    LawError
+        ``new`` controls another number of robots.
+    """
+    from formtrack.errors import LawError
+
+    n = old.formation.n
+    if new.formation.n != n:
+        raise LawError(f"a change during a run must keep the {n} robots, got {new.formation.n}")
+    z = new.model.outputs(state.measured)
+    full = z.copy()
+    if old.law.approximate:
+        full[old.estimated] = state.eta
+    eta = full[new.estimated].copy()
+    if old.law.approximate:
+        eta_m = state.eta_m
+    else:  # the exact path at the last sample
+        eta_m = np.asarray(new.path.jet(state.last_t)[0], dtype=np.float64).copy()
+    same_line = (
+        old.shares_estimates == new.shares_estimates
+        and old.shares_commands == new.shares_commands
+        and old.comm_delay_steps == new.comm_delay_steps
+    )
+    shared = state.shared if same_line else ()
+    return ControllerState(eta, eta_m, state.last_t, state.measured, state.command, shared)

@@ -66,6 +66,13 @@ class Path(ABC):
         """m(t), shape ``(..., 2)``."""
         return self.jet(t)[0]
 
+    def advance(self, t: float) -> None:
+        """Make the path up to time ``t`` (s). Every loop that runs a controller sample by
+        sample calls it before it reads the path at a sample's time; a path known in advance
+        ignores it, a path made online (:class:`~formtrack.paths.operator.OperatorPath`)
+        shapes itself from the operator's latest input."""
+        return  # a concrete no-op: most paths are known in advance
+
     def harmonics(self) -> PolyHarmonic | None:
         """The path as a :class:`PolyHarmonic`, or None when it has no such closed form."""
         return None
