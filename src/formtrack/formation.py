@@ -193,3 +193,53 @@ def _depth_levels(parents: IntArray) -> tuple[IntArray, ...]:
         frontier = (parents >= 0) & frontier[np.where(parents < 0, 0, parents)] & (depth < 0)
         depth[frontier] = d
     return tuple(np.flatnonzero(depth == k) for k in range(int(depth.max()) + 1))
+
+
+#: Formation shapes laid out from the leader (:func:`shape_offsets`).
+SHAPES = ("line", "column", "wedge")
+
+
+def shape_offsets(formation: Formation, shape: str, spacing: float) -> FloatArray:
+    """Offsets ``(n, 2)`` that put ``formation``'s robots in a ``shape`` around the leader.
+
+    Robots are ranked r = 0 (the leader), 1, 2, ... in order of depth, then row; robot r's
+    place relative to the leader is, with s = ``spacing`` and j = ceil(r / 2), alternating
+    sides (+ for odd r):
+
+    - ``line`` (abreast, across x): ``(0, +-s j)``;
+    - ``column`` (one behind another, along -x): ``(-s r, 0)``;
+    - ``wedge`` (a V opening backwards): ``(-s j, +-s j)``.
+
+    Each link's offset is then the robot's place minus its parent's (the leader's row zero),
+    so any tree takes any shape.
+
+    Parameters
+    ----------
+    formation : the tree (parents are kept)
+    shape : one of :data:`SHAPES`
+    spacing : s (m), > 0
+
+    Raises
+    ------
+    FormationError
+        ``shape`` is not one of :data:`SHAPES`, or ``spacing`` is not > 0.
+    """
+    if shape not in SHAPES:
+        raise FormationError(f"shape must be one of {', '.join(SHAPES)}, got {shape!r}")
+    if not spacing > 0:
+        raise FormationError(f"spacing must be > 0, got {spacing}")
+    order = np.concatenate(formation.levels)
+    r = np.empty(formation.n, dtype=np.float64)
+    r[order] = np.arange(formation.n)
+    j = np.ceil(r / 2.0)
+    side = np.where(r % 2 == 1, 1.0, -1.0)
+    if shape == "line":
+        place = np.column_stack([np.zeros_like(r), side * j])
+    elif shape == "column":
+        place = np.column_stack([-r, np.zeros_like(r)])
+    else:
+        place = np.column_stack([-j, side * j])
+    place *= spacing
+    offsets = place - formation.parent_values(place, place[formation.leader])
+    offsets[formation.leader] = 0.0
+    return offsets

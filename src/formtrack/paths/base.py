@@ -47,6 +47,9 @@ class PolyHarmonic:
 class Path(ABC):
     """A marching path m(t) in the plane, twice differentiable, in metres and seconds."""
 
+    #: True for a path made as the run goes (:meth:`advance` changes it).
+    online = False
+
     @abstractmethod
     def jet(self, t: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity and acceleration at times ``t``.

@@ -194,6 +194,8 @@ class OperatorPath(Path):
     clock : the input clock (s), default :func:`time.monotonic`
     """
 
+    online = True
+
     def __init__(
         self,
         start: npt.ArrayLike,

@@ -25,11 +25,12 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from formtrack._types import FloatArray, Trajectory
+from formtrack._types import BoolArray, FloatArray, Trajectory
+from formtrack.controller import carry_state
 from formtrack.errors import FormtrackError, OutputError, RobotLinkError, SafetyStop
 from formtrack.runtime.clock import Clock
 from formtrack.runtime.controller import ControllerConfig, initial_state, step
@@ -48,6 +49,7 @@ from formtrack.runtime.timing import Deadlines, record_timing
 
 __all__ = [
     "Deadlines",
+    "LiveFrame",
     "LiveResult",
     "LoopSettings",
     "Record",
@@ -118,6 +120,8 @@ def run_live(
     metadata: dict[str, Any] | None = None,
     on_frame: Callable[[int, float], None] | None = None,
     watch_clock: Clock | None = None,
+    retune: Retune | None = None,
+    watch: Callable[[LiveFrame], None] | None = None,
 ) -> LiveResult:
     """Run the loop until its duration, a stop request or a failure; always stop the robots.
 
@@ -133,6 +137,11 @@ def run_live(
     metadata : facts to keep in ``metrics.json`` and the record (scenario name, mode)
     on_frame : called with (frame number, run time) after each frame
     watch_clock : the stall watchdog's clock (default real monotonic time)
+    retune : called with (run time, the controller) before each frame's control; a new
+        controller and the event to log (``{"path": ..., "value": ...}``) to change it from
+        this frame on (the operator console's live changes), or None to keep it
+    watch : called with each controlled frame's :class:`LiveFrame` after its commands were
+        sent (the console's live view); it runs in the loop, so it must be quick
 
     Returns
     -------
@@ -148,7 +157,8 @@ def run_live(
     stop = StopRequest() if stop is None else stop
     stop.running()
     n = config.formation.n
-    log = RunLog(folder, n, settings.flush_interval, truth=truth is not None)
+    online = config.path.online
+    log = RunLog(folder, n, settings.flush_interval, truth=truth is not None, reference=online)
     meta = dict(metadata or {})
     log.event("start", 0.0, n_robots=n, law=config.law.label, duration=settings.duration, **meta)
 
@@ -163,7 +173,7 @@ def run_live(
     watchdog = StallWatchdog(
         limits.stall_timeout, halt, limits.first_frame_timeout, clock=watch_clock
     )
-    rec = Record()
+    rec = Record(segments=[(0, config)])
     error: FormtrackError | None = None
     try:
         watchdog.start()
@@ -173,7 +183,8 @@ def run_live(
             garbage_collected_in_slack(),
             np.errstate(all="ignore"),
         ):
-            _loop(config, source, link, settings, stop, watchdog, log, rec, truth, on_frame)
+            hooks = _Hooks(truth, on_frame, retune, watch)
+            config = _loop(config, source, link, settings, stop, watchdog, log, rec, hooks)
     except BaseException as exc:  # every way out of the loop is a stop with a reason
         reason, error = _stop_reason(exc, rec, log)
         stop.set(reason)
@@ -250,6 +261,52 @@ def not_finite_reason(config: ControllerConfig, t: float, wheels: FloatArray) ->
     )
 
 
+#: ``retune(t, config)``: a new controller and the event that says why, or None.
+Retune = Callable[[float, ControllerConfig], "tuple[ControllerConfig, dict[str, Any]] | None"]
+
+
+@dataclass(frozen=True)
+class _Hooks:
+    """What the caller of :func:`run_live` adds to each frame."""
+
+    truth: Callable[[float], FloatArray] | None
+    on_frame: Callable[[int, float], None] | None
+    retune: Retune | None
+    watch: Callable[[LiveFrame], None] | None
+
+
+class LiveFrame(NamedTuple):
+    """One controlled frame, for :func:`run_live`'s ``watch``.
+
+    Parameters
+    ----------
+    k : frame number; t : run time (s)
+    config : the controller in force
+    poses : (n, 3) the poses used (held where a robot was not seen)
+    m, dm : (2,) the path and its velocity used
+    command : (n, 2) ``[v, w]``; wheels : (n, 2) rim speeds sent (m/s)
+    phi : (n, 2) velocity estimates (NaN where none); phi_m : (2,) the path's
+    saturated : (n,) robots at the wheel limit
+    latency : this frame's latency (s); misses, dropped, frames : counts so far
+    """
+
+    k: int
+    t: float
+    config: ControllerConfig
+    poses: FloatArray
+    m: FloatArray
+    dm: FloatArray
+    command: FloatArray
+    wheels: FloatArray
+    phi: FloatArray
+    phi_m: FloatArray
+    saturated: BoolArray
+    latency: float
+    misses: int
+    dropped: int
+    frames: int
+
+
 def _loop(
     config: ControllerConfig,
     source: PoseSource,
@@ -259,9 +316,10 @@ def _loop(
     watchdog: StallWatchdog,
     log: RunLog,
     rec: Record,
-    truth: Callable[[float], FloatArray] | None,
-    on_frame: Callable[[int, float], None] | None,
-) -> None:
+    hooks: _Hooks,
+) -> ControllerConfig:
+    """Run frames until a stop; return the controller in force at the end."""
+    truth, on_frame, retune, watch = hooks.truth, hooks.on_frame, hooks.retune, hooks.watch
     n = config.formation.n
     dl = settings.deadlines
     last_seen = np.full(n, -np.inf)
@@ -302,8 +360,18 @@ def _loop(
                 collect_in_slack()
                 k += 1
                 continue
+            config.path.advance(t)
             state = initial_state(config, t, first)
             last_seen[:] = t
+        if retune is not None:
+            change = retune(t, config)
+            if change is not None:
+                new, event = change
+                state = carry_state(config, new, state)
+                config = new
+                rec.segments.append((rec.frames, config))
+                log.event("set", t, **event)
+        config.path.advance(t)
         state, out = step(config, state, t, poses)
         if not math.isfinite(_SUM(out.wheels, axis=None)):
             raise SafetyStop(not_finite_reason(config, t, out.wheels))
@@ -334,6 +402,17 @@ def _loop(
             k, t, info.index, poses, np.append(stages, latency), miss, info.dropped, info.detections
         )
         log.commands_sent(t, out.command, out.wheels)
+        if log.reference is not None or watch is not None:
+            m, dm, _ = config.path.jet(t)
+            log.reference_used(t, m, dm)
+            if watch is not None:
+                watch(
+                    LiveFrame(
+                        k, t, config, state.measured, m, dm, out.command, out.wheels, out.phi,
+                        out.phi_m, out.saturated, latency, rec.misses, int(info.dropped),
+                        rec.frames,
+                    )
+                )  # fmt: skip
         if truth is not None:
             log.true_poses(t, truth(t_abs))
         log.flush_if_due()
@@ -343,3 +422,4 @@ def _loop(
         k += 1
         if t >= settings.duration - 1e-9:
             stop.set("completed")
+    return config

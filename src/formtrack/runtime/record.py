@@ -24,7 +24,9 @@ class Record:
 
     ``t`` (s), ``poses`` (n, 3) held poses, ``seen`` (n,) bool, ``command`` (n, 2) ``[v, w]``,
     ``phi``/``phi_m`` the filters' states, ``latency`` (s) and ``stages`` (4,) capture, track,
-    control, send (s) per frame; counts of saturated frames, deadline misses and frames.
+    control, send (s) per frame; counts of saturated frames, deadline misses and frames;
+    ``segments``: (first frame, controller) of each controller in force (a run whose law,
+    gains or offsets changed on the way has several; empty: one, the one given).
     """
 
     t: list[float] = field(default_factory=list)
@@ -38,6 +40,7 @@ class Record:
     saturated: int = 0
     misses: int = 0
     frames: int = 0
+    segments: list[tuple[int, ControllerConfig]] = field(default_factory=list)
 
 
 def record_trajectory(
@@ -51,13 +54,21 @@ def record_trajectory(
     states = np.stack(rec.poses)
     outputs = config.model.outputs(states)
     commands = np.stack(rec.command)
-    deltas = None
-    law, formation = config.law, config.formation
-    if law.approximate:
-        est = law.estimated_robots(formation)
-        deltas = velocity_estimate_errors(
-            formation, np.stack(rec.phi), np.stack(rec.phi_m), dm, est
-        )
+    segments = rec.segments or [(0, config)]
+    ends = [start for start, _ in segments[1:]] + [t.shape[0]]
+    errors = np.empty_like(outputs)
+    approximate = any(c.law.approximate for _, c in segments)
+    deltas = np.full((t.shape[0], outputs.shape[1] + 1, 2), np.nan) if approximate else None
+    phi, phi_m = np.stack(rec.phi), np.stack(rec.phi_m)
+    for (start, seg), end in zip(segments, ends, strict=True):
+        rows = slice(start, end)
+        errors[rows] = seg.formation.errors(outputs[rows], m[rows])
+        if deltas is not None and seg.law.approximate:
+            est = seg.law.estimated_robots(seg.formation)
+            deltas[rows] = velocity_estimate_errors(
+                seg.formation, phi[rows], phi_m[rows], dm[rows], est
+            )
+    law = config.law
     closest = min(min_distance(p[:, :2]) for p in states)
     return Trajectory(
         t=t,
@@ -66,12 +77,12 @@ def record_trajectory(
         states=states,
         outputs=outputs,
         commands=commands,
-        errors=formation.errors(outputs, m),
+        errors=errors,
         deltas=deltas,
         extras={
             "wheels": config.model.wheels(commands),
             "seen": np.stack(rec.seen).astype(np.float64),
-            "phi": np.stack(rec.phi),
+            "phi": phi,
         },
         metadata={
             **meta,

@@ -10,7 +10,9 @@ robots numbered from 1 as in ``trajectory.csv``):
 * ``commands.csv``: ``t, v{i}, w{i}, right{i}, left{i}`` (m/s, rad/s, wheel rim m/s);
 * ``detections.csv``: ``t, u, v, x, y, diameter`` (every mark measured: pixels, m);
 * ``events.jsonl``: one JSON object a line (start, stop, warnings), flushed at once;
-* ``truth.csv`` (emulated runs): the emulated robots' true ``x{i}, y{i}, theta{i}``.
+* ``truth.csv`` (emulated runs): the emulated robots' true ``x{i}, y{i}, theta{i}``;
+* ``reference.csv`` (a path made online, by an operator): ``t, mx, my, dmx, dmy``, the
+  m(t) and dm/dt each frame used (m, m/s), for :mod:`formtrack.runtime.recovery`.
 
 A file that cannot be written (a full disk) raises :class:`~formtrack.errors.OutputError`
 from the frame's write, in the loop, which then stops every robot; events never raise (the
@@ -40,6 +42,9 @@ FLUSH_INTERVAL = LiveSpec.model_fields["log_flush"].default
 FRAME_COLUMNS = "k,t,index,seen,capture_ms,track_ms,control_ms,send_ms,latency_ms,miss,dropped"
 
 
+REFERENCE_COLUMNS = "t,mx,my,dmx,dmy"
+
+
 def pose_columns(n: int) -> str:
     """Header of ``poses.csv`` for ``n`` robots."""
     return "t," + ",".join(f"x{i},y{i},theta{i},seen{i}" for i in range(1, n + 1))
@@ -58,10 +63,16 @@ class RunLog:
     n : number of robots
     flush_interval : longest time a line stays unflushed (s)
     truth : also write ``truth.csv``
+    reference : also write ``reference.csv``
     """
 
     def __init__(
-        self, folder: Path, n: int, flush_interval: float = FLUSH_INTERVAL, truth: bool = False
+        self,
+        folder: Path,
+        n: int,
+        flush_interval: float = FLUSH_INTERVAL,
+        truth: bool = False,
+        reference: bool = False,
     ):
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -85,6 +96,9 @@ class RunLog:
             )
             if truth
             else None
+        )
+        self.reference = (
+            LineWriter(folder / "reference.csv", REFERENCE_COLUMNS, iv) if reference else None
         )
 
     def event(self, kind: str, t: float | None = None, **data: Any) -> None:
@@ -132,6 +146,13 @@ class RunLog:
         if self.truth is not None:
             self.truth.write(f"{t:.6f}," + _row(poses.ravel()))
 
+    def reference_used(self, t: float, m: FloatArray, dm: FloatArray) -> None:
+        """The path ``m (2,)`` and ``dm (2,)`` the frame at ``t`` used (written with 9
+        decimals: nanometres, and nm/s)."""
+        if self.reference is not None:
+            values = np.concatenate([np.ravel(m), np.ravel(dm)]).tolist()
+            self.reference.write(f"{t:.9f}," + ",".join(f"{v:.9f}" for v in values))
+
     def flush_if_due(self) -> None:
         """Flush every file whose interval has passed."""
         for w in self._writers():
@@ -144,4 +165,5 @@ class RunLog:
 
     def _writers(self) -> list[LineWriter]:
         ws = [self.frames, self.poses, self.commands, self.detections, self.events]
-        return ws + ([self.truth] if self.truth is not None else [])
+        extra = [w for w in (self.truth, self.reference) if w is not None]
+        return ws + extra
