@@ -16,6 +16,9 @@ from typing import Any
 
 from formtrack.cli._common import Parser, positive, run_command
 from formtrack.errors import FormtrackError
+from formtrack.workflows.live import write_live_run
+
+__all__ = ["add_live_parsers", "main", "write_live_run"]
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -46,43 +49,6 @@ def _new_folder(out: Path | None, name: str) -> Path:
         out = Path("runs") / f"live-{name}-{stamp}"
     hold_folder(out, refusal="exists and is not an empty folder; a live log is never overwritten")
     return out
-
-
-def write_live_run(result: Any) -> dict[str, Any]:
-    """Write a live run's ``trajectory.csv`` and ``metrics.json`` (the simulator's format plus
-    ``timing`` and ``stop_reason``) into its folder; return the metrics.
-
-    Each file is written to a temporary name and renamed into place (a full disk leaves no
-    partial file; :class:`~formtrack.errors.OutputError` names it).
-
-    Parameters
-    ----------
-    result : a :class:`formtrack.runtime.loop.LiveResult`
-    """
-    from formtrack.metrics import compute_metrics
-    from formtrack.workflows.records import (
-        METRICS_FILE,
-        TRAJECTORY_FILE,
-        write_json,
-        write_trajectory_csv,
-    )
-
-    traj = result.trajectory
-    metrics: dict[str, Any] = {}
-    if traj is not None and traj.t.shape[0] > 1:
-        metrics = compute_metrics(traj).to_dict()
-        metrics["dropped_frames"] = result.timing["dropped_frames"]
-    if traj is not None:
-        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)  # atomic
-    metrics |= {
-        **result.metadata,
-        "law": None if traj is None else traj.metadata.get("law"),
-        "engine": "live",
-        "stop_reason": result.stop_reason,
-        "timing": result.timing,
-    }
-    write_json(metrics, result.folder / METRICS_FILE)  # atomic
-    return metrics
 
 
 def _cmd_live(args: argparse.Namespace) -> int:

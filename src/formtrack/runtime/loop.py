@@ -13,7 +13,7 @@ However the run ends (its duration, Ctrl-C or SIGTERM, a safety stop, a lost lin
 that is not finite, a log that cannot be written, an error), every robot is stopped first,
 then the reason is logged and the log is closed. The result holds the run's
 :class:`~formtrack.Trajectory` (the simulator's record, :mod:`formtrack.runtime.record`) and
-its ``timing``; :func:`formtrack.cli.live.write_live_run` turns them into ``trajectory.csv``
+its ``timing``; :func:`formtrack.workflows.live.write_live_run` turns them into ``trajectory.csv``
 and ``metrics.json`` (the runtime layer does not import the metrics and records modules).
 """
 
@@ -138,8 +138,9 @@ def run_live(
     on_frame : called with (frame number, run time) after each frame
     watch_clock : the stall watchdog's clock (default real monotonic time)
     retune : called with (run time, the controller) before each frame's control; a new
-        controller and the event to log (``{"path": ..., "value": ...}``) to change it from
-        this frame on (the operator console's live changes), or None to keep it
+        controller and the event to log (``{"path": ..., "value": ...}``, logged as ``set``,
+        or with an ``"event"`` key naming another kind) from this frame on (the operator
+        console's live changes), or None
     watch : called with each controlled frame's :class:`LiveFrame` after its commands were
         sent (the console's live view); it runs in the loop, so it must be quick
 
@@ -370,7 +371,8 @@ def _loop(
                 state = carry_state(config, new, state)
                 config = new
                 rec.segments.append((rec.frames, config))
-                log.event("set", t, **event)
+                data = dict(event)
+                log.event(str(data.pop("event", "set")), t, **data)
         config.path.advance(t)
         state, out = step(config, state, t, poses)
         if not math.isfinite(_SUM(out.wheels, axis=None)):
