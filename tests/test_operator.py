@@ -255,7 +255,7 @@ def test_pause_holds_the_reference_and_refuses_inputs(tmp_path: Path) -> None:
     s = drive(tmp_path, script, duration=4.0)
     traj = s.trajectory
     assert traj is not None
-    after = traj.reference_velocity[int(round((100 * DT + V_MAX / A_MAX) / DT)) + 2 : 150]
+    after = traj.reference_velocity[round((100 * DT + V_MAX / A_MAX) / DT) + 2 : 150]
     assert np.all(after == 0.0)  # braked within the limit, then held
     assert seen == ["the run is paused: the reference holds still"]
     kinds = [e["event"] for e in s.events_since(0)]
