@@ -29,22 +29,26 @@ the two files as the run would have:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from formtrack._types import FloatArray
-from formtrack.errors import FormtrackError
+from formtrack.controller import carry_state
+from formtrack.errors import FormtrackError, ScenarioError
 from formtrack.files import os_error_line
+from formtrack.paths.operator import Recorded
 from formtrack.runtime.controller import ControllerConfig, initial_state, step
 from formtrack.runtime.lines import Table, read_table
 from formtrack.runtime.loop import LiveResult
 from formtrack.runtime.record import Record, record_trajectory
 from formtrack.runtime.rig import controller_config
+from formtrack.runtime.runlog import REFERENCE_FILE
 from formtrack.runtime.timing import record_timing
-from formtrack.scenario import load_scenario
+from formtrack.scenario import Scenario, load_scenario
+from formtrack.scenario.changes import apply_change
 
 #: Columns of ``frames.csv`` (:data:`formtrack.runtime.runlog.FRAME_COLUMNS`) used here.
 _T, _LATENCY, _MISS, _DROPPED = 1, 8, 9, 10
@@ -146,14 +150,21 @@ def recover_run(folder: Path) -> LiveResult:
     """
     if not (folder / "scenario.yaml").is_file():
         raise FormtrackError(f"{folder}: no scenario.yaml; not the folder of a live run")
-    config = controller_config(load_scenario(folder / "scenario.yaml"))
+    scenario = load_scenario(folder / "scenario.yaml")
+    config = controller_config(scenario)
+    reference = folder / REFERENCE_FILE
+    if reference.is_file():  # a path made online: the m(t) each frame used
+        ref = _table(reference, 5).rows
+        if ref.shape[0]:
+            config = replace(config, path=Recorded(ref[:, 0], ref[:, 1:3], ref[:, 3:5]))
     n = config.formation.n
     logs = _logs(folder, n)
     events_path = folder / "events.jsonl"
     events, bad_events = events_of(_read(events_path)) if events_path.is_file() else ([], 0)
     if bad_events:
         logs.skipped["events.jsonl"] = bad_events
-    rec, mismatch = _replay(config, logs)
+    changes = [e for e in events if e.get("event") == "set" and isinstance(e.get("t"), float)]
+    rec, mismatch = _replay(config, logs, _Changes(scenario, changes))
     if not rec.t:
         raise FormtrackError(f"{folder}: the log holds no controlled frame; nothing to recover")
     start = next((e for e in events if e.get("event") == "start"), {})
@@ -172,7 +183,7 @@ def recover_run(folder: Path) -> LiveResult:
     }
     return LiveResult(
         folder,
-        record_trajectory(config, rec, meta),
+        record_trajectory(rec.segments[-1][1], rec, meta),
         record_timing(rec, logs.dropped, reason),
         reason,
         None,
@@ -180,11 +191,34 @@ def recover_run(folder: Path) -> LiveResult:
     )
 
 
-def _replay(config: ControllerConfig, logs: _Logs) -> tuple[Record, float]:
+@dataclass
+class _Changes:
+    """The ``set`` events of a console run, put into force at their frames as the loop did."""
+
+    original: Scenario
+    events: list[dict[str, Any]]
+    current: Scenario | None = None
+
+    def due(self, t: float, config: ControllerConfig) -> ControllerConfig | None:
+        """The controller after the changes logged at or before ``t``, or None."""
+        changed = None
+        while self.events and float(self.events[0]["t"]) <= t:
+            e = self.events.pop(0)
+            try:
+                self.current = apply_change(
+                    self.current or self.original, self.original, str(e["path"]), e["value"]
+                )
+            except (ScenarioError, KeyError):
+                continue  # not a change the console could have made: the loop did not either
+            changed = replace(controller_config(self.current), path=config.path)
+        return changed
+
+
+def _replay(config: ControllerConfig, logs: _Logs, changes: _Changes) -> tuple[Record, float]:
     """Replay the logged poses through the run's controller, as the loop did; return the
     record and the largest difference between the logged and the replayed commands."""
     n = config.formation.n
-    rec = Record()
+    rec = Record(segments=[(0, config)])
     first = np.full((n, 3), np.nan)
     state = None
     mismatch = 0.0
@@ -202,6 +236,10 @@ def _replay(config: ControllerConfig, logs: _Logs) -> tuple[Record, float]:
         if state is None:
             first[seen] = poses[seen]
             state = initial_state(config, t, first)
+        new = changes.due(t, config)
+        if new is not None:
+            state, config = carry_state(config, new, state), new
+            rec.segments.append((rec.frames, config))
         state, out = step(config, state, t, poses)
         command = logs.commands.get(t)
         if command is None:  # its commands.csv line was bad: what the controller computes

@@ -43,6 +43,7 @@ FRAME_COLUMNS = "k,t,index,seen,capture_ms,track_ms,control_ms,send_ms,latency_m
 
 
 REFERENCE_COLUMNS = "t,mx,my,dmx,dmy"
+REFERENCE_FILE = "reference.csv"
 
 
 def pose_columns(n: int) -> str:
@@ -98,7 +99,7 @@ class RunLog:
             else None
         )
         self.reference = (
-            LineWriter(folder / "reference.csv", REFERENCE_COLUMNS, iv) if reference else None
+            LineWriter(folder / REFERENCE_FILE, REFERENCE_COLUMNS, iv) if reference else None
         )
 
     def event(self, kind: str, t: float | None = None, **data: Any) -> None:
