@@ -1,0 +1,317 @@
+// The arena to scale on a canvas: grid in metres, arena boundary, trails, m(t), links, ghosts at
+// z*, robots (disc, heading and the two marks for unicycles), the worst robot and the target.
+// Every kind of shape is one path drawn in one batch, so 10^3 robots cost a few fill/stroke calls.
+
+import { FIELDS, X, Y, TH, ZX, ZY } from "./frames.js";
+
+export const COLORS = {
+  background: "#ffffff",
+  grid: "#e9e9ee",
+  gridLabel: "#8a8a92",
+  arena: "#2b2b30",
+  trail: "rgba(31, 95, 168, 0.28)",
+  mTrail: "rgba(123, 63, 160, 0.75)",
+  link: "#a3abb5",
+  ghost: "rgba(31, 95, 168, 0.55)",
+  robot: "#1f5fa8",
+  leader: "#d4380d",
+  saturated: "#e0a100",
+  heading: "#0d2f57",
+  rearMark: "#111111",
+  frontMark: "#ffffff",
+  worst: "#ff7a00",
+  m: "#7b3fa0",
+  target: "#c0187a",
+};
+
+const MARGIN = 28; // px around the view
+const MAX_TRAILS = 200; // robots that get a trail
+const TRAIL_SECONDS = 10, TRAIL_POINTS = 200; // one point per 50 ms
+const M_SECONDS = 30, M_POINTS = 600;
+
+/** A ring of 2-D points sampled at most every `seconds / cap` s of run time. */
+class Ring {
+  constructor(rows, cap, seconds) {
+    this.rows = rows; this.cap = cap; this.every = seconds / cap;
+    this.xs = new Float32Array(rows * cap); this.ys = new Float32Array(rows * cap);
+    this.len = 0; this.head = 0; this.lastT = -Infinity;
+  }
+  due(t) {
+    if (t < this.lastT) { this.len = 0; this.head = 0; this.lastT = -Infinity; } // a new run
+    return t - this.lastT >= this.every;
+  }
+  commit(t) {
+    this.lastT = t; this.head = (this.head + 1) % this.cap; this.len = Math.min(this.len + 1, this.cap);
+  }
+  set(row, x, y) { const k = row * this.cap + this.head; this.xs[k] = x; this.ys[k] = y; }
+  /** Add row's polyline (oldest first) to the current path of ctx, through `map`. */
+  trace(ctx, row, sx, sy) {
+    if (this.len < 2) return;
+    const base = row * this.cap;
+    let k = (this.head - this.len + 1 + this.cap) % this.cap;
+    ctx.moveTo(sx(this.xs[base + k]), sy(this.ys[base + k]));
+    for (let j = 1; j < this.len; j++) {
+      k = (k + 1) % this.cap;
+      ctx.lineTo(sx(this.xs[base + k]), sy(this.ys[base + k]));
+    }
+  }
+}
+
+function niceStep(span) {
+  const raw = span / 8;
+  const p = 10 ** Math.floor(Math.log10(raw));
+  for (const f of [1, 2, 5, 10]) if (f * p >= raw) return f * p;
+  return 10 * p;
+}
+
+export class Arena {
+  constructor(canvas) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d", { alpha: false });
+    this.grid = document.createElement("canvas");
+    this.info = null; this.view = null; this.state = null;
+    this.cssW = 0; this.cssH = 0; this.dpr = 1;
+    this.scale = 1; this.left = 0; this.top = 0;
+    this.gridStale = true;
+    this.trailRows = new Int32Array(0);
+    this.trails = null; this.mRing = new Ring(1, M_POINTS, M_SECONDS);
+  }
+
+  setInfo(info) {
+    this.info = info;
+    const n = info.n | 0;
+    const rows = [];
+    if (n <= MAX_TRAILS) {
+      for (let i = 0; i < n; i++) rows.push(i);
+    } else { // evenly spaced robots, and the leader(s)
+      const leaders = (info.parents || []).map((p, i) => (p < 0 ? i : -1)).filter((i) => i >= 0);
+      const stride = n / (MAX_TRAILS - leaders.length);
+      for (let j = 0; rows.length < MAX_TRAILS - leaders.length; j++) rows.push(Math.floor(j * stride));
+      for (const i of leaders) if (!rows.includes(i)) rows.push(i);
+    }
+    this.trailRows = Int32Array.from(rows);
+    this.trails = new Ring(rows.length, TRAIL_POINTS, TRAIL_SECONDS);
+    this.mRing = new Ring(1, M_POINTS, M_SECONDS);
+    this.view = Array.isArray(info.view) && info.view.length === 4 ? info.view.slice() : null;
+    this.gridStale = true;
+  }
+
+  /** Take a decoded state: remember it, feed the trails (decimated in time). */
+  push(state) {
+    this.state = state;
+    if (!this.info) return;
+    if (!this.view) this.view = this.fitView(state);
+    const t = state.header.t;
+    const d = state.data, l = this.offset();
+    if (this.trails && this.trails.due(t)) {
+      for (let j = 0; j < this.trailRows.length; j++) {
+        const o = this.trailRows[j] * FIELDS;
+        const [px, py] = this.point(d, o, l);
+        this.trails.set(j, px, py);
+      }
+      this.trails.commit(t);
+    }
+    const m = state.header.m;
+    if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); }
+  }
+
+  offset() { return this.info && this.info.model === "unicycle" ? +this.info.offset_distance || 0 : 0; }
+
+  /** The controlled point of the robot at data offset o: (x, y) + l (cos, sin). */
+  point(d, o, l) {
+    return l ? [d[o + X] + l * Math.cos(d[o + TH]), d[o + Y] + l * Math.sin(d[o + TH])] : [d[o + X], d[o + Y]];
+  }
+
+  /** A view around the first state's robots and targets when the session gives none. */
+  fitView(state) {
+    let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+    const grow = (x, y) => {
+      if (Number.isFinite(x) && Number.isFinite(y)) {
+        x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+      }
+    };
+    for (let i = 0; i < state.n; i++) {
+      const o = i * FIELDS;
+      grow(state.data[o + X], state.data[o + Y]); grow(state.data[o + ZX], state.data[o + ZY]);
+    }
+    for (const p of this.info.arena || []) grow(p[0], p[1]);
+    if (state.header.m) grow(state.header.m[0], state.header.m[1]);
+    if (!Number.isFinite(x0)) return [-5, -5, 5, 5];
+    const pad = Math.max(1, 0.15 * Math.max(x1 - x0, y1 - y0));
+    return [x0 - pad, y0 - pad, x1 + pad, y1 + pad];
+  }
+
+  resize() {
+    const r = this.canvas.getBoundingClientRect();
+    const dpr = window.devicePixelRatio || 1;
+    const w = Math.max(1, Math.round(r.width)), h = Math.max(1, Math.round(r.height));
+    if (w === this.cssW && h === this.cssH && dpr === this.dpr) return;
+    this.cssW = w; this.cssH = h; this.dpr = dpr;
+    this.canvas.width = Math.round(w * dpr); this.canvas.height = Math.round(h * dpr);
+    this.gridStale = true;
+  }
+
+  layout() {
+    const v = this.view || [-5, -5, 5, 5];
+    const dx = Math.max(v[2] - v[0], 1e-9), dy = Math.max(v[3] - v[1], 1e-9);
+    const s = Math.max(1e-9, Math.min((this.cssW - 2 * MARGIN) / dx, (this.cssH - 2 * MARGIN) / dy));
+    this.scale = s;
+    this.left = (this.cssW - s * dx) / 2 - s * v[0]; // screen x = left + s x
+    this.top = (this.cssH - s * dy) / 2 + s * v[3]; // screen y = top - s y (y up)
+  }
+
+  /** World (m) -> CSS pixels relative to the canvas' top-left corner. */
+  toScreen(x, y) { return [this.left + this.scale * x, this.top - this.scale * y]; }
+
+  /** CSS pixels relative to the canvas -> world (m). */
+  toWorld(px, py) { return [(px - this.left) / this.scale, (this.top - py) / this.scale]; }
+
+  drawGrid() {
+    const g = this.grid, c = g.getContext("2d");
+    g.width = this.canvas.width; g.height = this.canvas.height;
+    c.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    c.fillStyle = COLORS.background; c.fillRect(0, 0, this.cssW, this.cssH);
+    const [wx0, wy1] = this.toWorld(0, 0), [wx1, wy0] = this.toWorld(this.cssW, this.cssH);
+    const step = niceStep(Math.max(wx1 - wx0, wy1 - wy0) * 0.6);
+    const digits = Math.max(0, -Math.floor(Math.log10(step)));
+    c.strokeStyle = COLORS.grid; c.lineWidth = 1; c.beginPath();
+    for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
+      const px = Math.round(this.toScreen(x, 0)[0]) + 0.5; c.moveTo(px, 0); c.lineTo(px, this.cssH);
+    }
+    for (let y = Math.ceil(wy0 / step) * step; y <= wy1; y += step) {
+      const py = Math.round(this.toScreen(0, y)[1]) + 0.5; c.moveTo(0, py); c.lineTo(this.cssW, py);
+    }
+    c.stroke();
+    c.fillStyle = COLORS.gridLabel; c.font = "11px system-ui, sans-serif"; c.textBaseline = "top";
+    for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
+      c.fillText(`${x.toFixed(digits)} m`, this.toScreen(x, 0)[0] + 3, this.cssH - 14);
+    }
+    for (let y = Math.ceil(wy0 / step) * step; y <= wy1; y += step) {
+      c.fillText(`${y.toFixed(digits)} m`, 3, this.toScreen(0, y)[1] + 2);
+    }
+    const arena = this.info && this.info.arena;
+    if (Array.isArray(arena) && arena.length >= 3) {
+      c.strokeStyle = COLORS.arena; c.lineWidth = 2; c.beginPath();
+      arena.forEach((p, i) => { const [sx, sy] = this.toScreen(p[0], p[1]); i ? c.lineTo(sx, sy) : c.moveTo(sx, sy); });
+      c.closePath(); c.stroke();
+    }
+    this.gridStale = false;
+  }
+
+  /** Draw one frame (called from requestAnimationFrame). */
+  draw() {
+    this.resize(); this.layout();
+    if (this.gridStale) this.drawGrid();
+    const ctx = this.ctx;
+    ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(this.grid, 0, 0);
+    ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    const st = this.state;
+    if (!st || !this.info) {
+      ctx.fillStyle = COLORS.gridLabel; ctx.font = "14px system-ui, sans-serif";
+      ctx.fillText("waiting for the first sample…", MARGIN, MARGIN);
+      return;
+    }
+    const s = this.scale, L = this.left, T = this.top;
+    const sx = (x) => L + s * x, sy = (y) => T - s * y;
+    const d = st.data, n = st.n, l = this.offset(), uni = l !== 0;
+    const parents = this.info.parents || [];
+    const big = n > MAX_TRAILS;
+
+    ctx.lineWidth = 1; ctx.strokeStyle = COLORS.trail; ctx.beginPath();
+    if (this.trails) for (let j = 0; j < this.trailRows.length; j++) this.trails.trace(ctx, j, sx, sy);
+    ctx.stroke();
+    ctx.lineWidth = 1.5; ctx.strokeStyle = COLORS.mTrail; ctx.beginPath();
+    this.mRing.trace(ctx, 0, sx, sy); ctx.stroke();
+
+    // Screen positions of the controlled points, once.
+    const px = new Float32Array(n), py = new Float32Array(n);
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS;
+      const [x, y] = this.point(d, o, l);
+      px[i] = sx(x); py[i] = sy(y);
+    }
+    ctx.lineWidth = 1; ctx.strokeStyle = COLORS.link; ctx.beginPath();
+    for (let i = 0; i < n; i++) {
+      const p = parents[i];
+      if (p >= 0 && p < n) { ctx.moveTo(px[i], py[i]); ctx.lineTo(px[p], py[p]); }
+    }
+    ctx.stroke();
+
+    const rGhost = big ? 2 : Math.max(3, Math.min(8, 0.05 * s));
+    ctx.strokeStyle = COLORS.ghost; ctx.beginPath();
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS, gx = sx(d[o + ZX]), gy = sy(d[o + ZY]);
+      if (big) ctx.rect(gx - rGhost, gy - rGhost, 2 * rGhost, 2 * rGhost);
+      else { ctx.moveTo(gx + rGhost, gy); ctx.arc(gx, gy, rGhost, 0, 2 * Math.PI); }
+    }
+    ctx.stroke();
+
+    this.drawBodies(st, sx, sy, uni, l, parents);
+    this.drawMarkers(st, px, py, sx, sy);
+  }
+
+  drawBodies(st, sx, sy, uni, l, parents) {
+    const ctx = this.ctx, d = st.data, n = st.n, s = this.scale;
+    const r = Math.max(2.5, Math.min(14, (uni ? Math.max(l, 0.08) : 0.06) * s));
+    const batches = [[COLORS.robot, 0], [COLORS.saturated, 1], [COLORS.leader, 2]];
+    const kind = (i) => ((parents[i] ?? 0) < 0 ? 2 : st.saturated[i] ? 1 : 0);
+    for (const [color, k] of batches) {
+      ctx.fillStyle = color; ctx.beginPath();
+      for (let i = 0; i < n; i++) {
+        if (kind(i) !== k) continue;
+        const o = i * FIELDS, x = sx(d[o + X]), y = sy(d[o + Y]);
+        ctx.moveTo(x + r, y); ctx.arc(x, y, r, 0, 2 * Math.PI);
+      }
+      ctx.fill();
+    }
+    if (!uni) return;
+    // Heading line from the rear mark (x, y) to the front mark (x, y) + l (cos, sin).
+    ctx.lineWidth = Math.max(1, r / 5); ctx.strokeStyle = COLORS.heading; ctx.beginPath();
+    const ls = l * s;
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS, x = sx(d[o + X]), y = sy(d[o + Y]), th = d[o + TH];
+      ctx.moveTo(x, y); ctx.lineTo(x + ls * Math.cos(th), y - ls * Math.sin(th));
+    }
+    ctx.stroke();
+    if (r < 4) return; // marks too small to see
+    const q = Math.max(1.5, r / 4);
+    ctx.fillStyle = COLORS.rearMark; ctx.beginPath();
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS; ctx.rect(sx(d[o + X]) - q, sy(d[o + Y]) - q, 2 * q, 2 * q);
+    }
+    ctx.fill();
+    ctx.fillStyle = COLORS.frontMark; ctx.strokeStyle = COLORS.heading; ctx.lineWidth = 1; ctx.beginPath();
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS, th = d[o + TH];
+      const fx = sx(d[o + X]) + ls * Math.cos(th), fy = sy(d[o + Y]) - ls * Math.sin(th);
+      ctx.moveTo(fx + q, fy); ctx.arc(fx, fy, q, 0, 2 * Math.PI);
+    }
+    ctx.fill(); ctx.stroke();
+  }
+
+  drawMarkers(st, px, py, sx, sy) {
+    const ctx = this.ctx, h = st.header;
+    const w = h.worst;
+    if (Number.isInteger(w) && w >= 0 && w < st.n && st.n > 1) {
+      ctx.strokeStyle = COLORS.worst; ctx.lineWidth = 2; ctx.beginPath();
+      ctx.arc(px[w], py[w], 10, 0, 2 * Math.PI); ctx.stroke();
+    }
+    if (h.m) {
+      const mx = sx(h.m[0]), my = sy(h.m[1]);
+      ctx.fillStyle = COLORS.m; ctx.beginPath();
+      ctx.moveTo(mx, my - 6); ctx.lineTo(mx + 6, my); ctx.lineTo(mx, my + 6); ctx.lineTo(mx - 6, my);
+      ctx.closePath(); ctx.fill();
+      if (h.dm) { // dm/dt as an arrow of one second
+        ctx.strokeStyle = COLORS.m; ctx.lineWidth = 1.5; ctx.beginPath();
+        ctx.moveTo(mx, my); ctx.lineTo(sx(h.m[0] + h.dm[0]), sy(h.m[1] + h.dm[1])); ctx.stroke();
+      }
+    }
+    if (h.target) {
+      const tx = sx(h.target[0]), ty = sy(h.target[1]);
+      ctx.strokeStyle = COLORS.target; ctx.lineWidth = 2; ctx.beginPath();
+      ctx.arc(tx, ty, 8, 0, 2 * Math.PI);
+      ctx.moveTo(tx - 12, ty); ctx.lineTo(tx + 12, ty); ctx.moveTo(tx, ty - 12); ctx.lineTo(tx, ty + 12);
+      ctx.stroke();
+    }
+  }
+}

@@ -1,0 +1,384 @@
+// formtrack console page: the WebSocket client of docs/console.md, the operator's inputs, the
+// status line, and the requestAnimationFrame loop that draws the arena and the plots.
+//
+// For tests and benchmarks the page exposes `window.formtrackConsole` (read-only use):
+//   frames          number of arena frames drawn (one per requestAnimationFrame with the page visible)
+//   fps             frames drawn per second, measured over the last ~0.5 s
+//   states          number of state messages decoded
+//   lastState       the last state's JSON header ({seq, t, state, m, dm, target, n, e_tilde, ...})
+//   role            "control" | "watch" | null (not connected yet)
+//   info            the session's info() from the hello message
+//   connected       true while the WebSocket is open
+//   ended           the server's {"type": "end", state, reason, folder} message, or null
+//   lastError       the last {"type": "error"} message text, or null
+//   lastEvent       the last session event (a dict as in events.jsonl), or null
+//   sent            the client messages sent, as a count
+//   inputLatency    event-to-send latencies (ms) of the last 1000 inputs (drag, click, keys, gamepad):
+//                   performance.now() at ws.send minus the input event's timeStamp
+//   toScreen(x, y)  world (m) -> [px, py] CSS pixels relative to the arena canvas' top-left corner
+//   toWorld(px, py) the inverse
+//   colors          the arena's colours (COLORS in arena.js)
+//   decode(buf)     the binary state decoder (frames.js)
+
+import { Arena, COLORS } from "./arena.js";
+import { decodeState, stateFromJson } from "./frames.js";
+import { Plots } from "./plots.js";
+
+const $ = (id) => document.getElementById(id);
+const token = new URLSearchParams(location.search).get("token");
+const RESEND_MS = 100; // velocity re-sent while held (the server's dead man is 0.5 s)
+const STATUS_MS = 100; // DOM status refresh
+const DEADZONE = 0.15; // gamepad stick
+const KEYS = {
+  ArrowUp: [0, 1], ArrowDown: [0, -1], ArrowLeft: [-1, 0], ArrowRight: [1, 0],
+  KeyW: [0, 1], KeyS: [0, -1], KeyA: [-1, 0], KeyD: [1, 0],
+};
+
+const arena = new Arena($("arena"));
+const plots = new Plots($("plot-errors"), $("plot-delta"), $("wheels"), $("wheels-note"));
+const api = {
+  frames: 0, fps: 0, states: 0, lastState: null, role: null, info: null, connected: false,
+  ended: null, lastError: null, lastEvent: null, sent: 0, inputLatency: [],
+  toScreen: (x, y) => arena.toScreen(x, y),
+  toWorld: (px, py) => arena.toWorld(px, py),
+  colors: COLORS,
+  decode: decodeState,
+};
+window.formtrackConsole = api;
+
+let ws = null;
+let state = null; // the last decoded state
+let reconnectMs = 500;
+let rtt = null;
+
+// ---------------------------------------------------------------- connection
+
+function connect() {
+  const url = `${location.protocol === "https:" ? "wss:" : "ws:"}//${location.host}/ws` +
+    (token ? `?token=${encodeURIComponent(token)}` : "");
+  ws = new WebSocket(url);
+  ws.binaryType = "arraybuffer";
+  ws.onopen = () => {
+    api.connected = true; reconnectMs = 500;
+    document.body.classList.remove("disconnected", "connecting");
+    send({ op: "subscribe", format: "binary", rate: 60 });
+  };
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") onText(ev.data);
+    else onState(safeDecode(ev.data));
+  };
+  ws.onclose = () => {
+    api.connected = false; setRole(null);
+    document.body.classList.add("disconnected");
+    if (api.ended) return;
+    $("role-badge").textContent = "disconnected: reconnecting…";
+    setTimeout(connect, reconnectMs);
+    reconnectMs = Math.min(5000, reconnectMs * 2);
+  };
+}
+
+function safeDecode(buffer) {
+  try { return decodeState(buffer); } catch (err) { showError(String(err.message || err)); return null; }
+}
+
+/** Send one client message; `timeStamp` (an input event's) records the event-to-send latency. */
+function send(msg, timeStamp) {
+  if (!ws || ws.readyState !== WebSocket.OPEN) return false;
+  ws.send(JSON.stringify(msg));
+  api.sent++;
+  if (timeStamp !== undefined) {
+    api.inputLatency.push(performance.now() - timeStamp);
+    if (api.inputLatency.length > 1000) api.inputLatency.shift();
+  }
+  return true;
+}
+
+function onText(text) {
+  let msg;
+  try { msg = JSON.parse(text); } catch { showError("server sent a text frame that is not JSON"); return; }
+  switch (msg.type) {
+    case "hello": onHello(msg); break;
+    case "role": setRole(msg.role); break;
+    case "state": onState(stateFromJson(msg)); break;
+    case "event": onEvent(msg.event); break;
+    case "error": showError(msg.error); break;
+    case "end": onEnd(msg); break;
+    case "pong": if (typeof msg.id === "number") rtt = performance.now() - msg.id; break;
+    default: break;
+  }
+}
+
+function onHello(msg) {
+  const info = msg.info || {};
+  api.info = info;
+  arena.setInfo(info); plots.setInfo(info);
+  document.body.classList.toggle("not-drivable", !info.drivable);
+  $("hint").textContent = info.drivable
+    ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
+    : "this run's path is not an operator path: watch, pause and stop (Space)";
+  if (info.name) $("title").textContent = `formtrack console · ${info.name}`;
+  fillParams(info.params || {}, info.shapes);
+  setRole(msg.role);
+}
+
+function onState(st) {
+  if (!st) return;
+  state = st; api.states++; api.lastState = st.header;
+  arena.push(st); plots.push(st);
+  if (st.header.event) api.lastEvent = st.header.event;
+}
+
+function onEvent(ev) {
+  api.lastEvent = ev;
+  if (ev && ev.event === "set" && typeof ev.path === "string") {
+    const el = document.querySelector(`[data-path="${CSS.escape(ev.path)}"]`);
+    if (el && document.activeElement !== el) el.value = String(ev.value);
+  }
+}
+
+function onEnd(msg) {
+  api.ended = msg;
+  const banner = $("end-banner");
+  banner.hidden = false;
+  banner.classList.toggle("stopped", msg.state === "stopped");
+  $("end-title").textContent = msg.state === "finished" ? "Run finished" : `Run ${msg.state || "ended"}`;
+  $("end-reason").textContent = msg.reason ? `(${msg.reason})` : "";
+  $("end-folder").textContent = msg.folder || "(no folder)";
+  document.body.classList.add("ended");
+  releaseAll(false);
+  updateEnabled();
+}
+
+function setRole(role) {
+  api.role = role;
+  document.body.classList.toggle("role-control", role === "control");
+  document.body.classList.toggle("role-watch", role === "watch");
+  $("role-badge").textContent = role === "control" ? "in control" : role === "watch" ? "watching" : api.ended ? "ended" : "connecting";
+  if (role !== "control") releaseAll(false);
+  updateEnabled();
+}
+
+function updateEnabled() {
+  const control = api.role === "control" && !api.ended;
+  for (const el of document.querySelectorAll(".needs-control")) el.disabled = !control;
+  $("btn-take").disabled = api.role !== "watch" || !!api.ended;
+}
+
+function showError(text) {
+  api.lastError = text;
+  $("st-error").textContent = text;
+}
+
+// ---------------------------------------------------------------- controls
+
+const driving = () => api.role === "control" && !api.ended && !!(api.info && api.info.drivable);
+
+$("btn-start").addEventListener("click", (e) => send({ op: "start" }, e.timeStamp));
+$("btn-pause").addEventListener("click", (e) => send({ op: "pause" }, e.timeStamp));
+$("btn-finish").addEventListener("click", (e) => send({ op: "finish" }, e.timeStamp));
+$("btn-take").addEventListener("click", (e) => send({ op: "take_control" }, e.timeStamp));
+$("btn-stop").addEventListener("click", (e) => stop(e.timeStamp));
+
+function stop(timeStamp) {
+  releaseAll(false);
+  if (!send({ op: "stop" }, timeStamp)) showError("not connected: STOP could not be sent");
+}
+
+function fillParams(params, shapes) {
+  if (Array.isArray(shapes) && shapes.length) {
+    $("sel-shape").replaceChildren(...shapes.map((s) => new Option(s, s)));
+  }
+  const set = (id, v) => { if (v !== undefined && v !== null) $(id).value = String(v); };
+  set("sel-law", params.law); set("sel-velocities", params.velocities);
+  set("in-k", params.k); set("in-km", params.km); set("in-tau", params.tau);
+  set("sel-shape", params.shape);
+}
+
+for (const el of document.querySelectorAll("[data-path]")) {
+  el.addEventListener("change", (e) => {
+    if (api.role !== "control") return;
+    let value = el.value;
+    if (el.type === "number") {
+      value = Number(el.value);
+      if (el.value.trim() === "" || !Number.isFinite(value)) {
+        showError(`${el.dataset.path} must be a finite number, got '${el.value}'`);
+        return;
+      }
+    }
+    send({ op: "set", path: el.dataset.path, value }, e.timeStamp);
+  });
+}
+$("param-form").addEventListener("submit", (e) => e.preventDefault());
+
+// ---------------------------------------------------------------- target: drag and click
+
+const canvas = $("arena");
+let dragging = false;
+let pendingTarget = null; // {x, y, timeStamp}: throttled to the display rate
+let lastTargetSent = -Infinity;
+let displayInterval = 1000 / 60;
+
+function worldAt(e) {
+  const r = canvas.getBoundingClientRect();
+  return arena.toWorld(e.clientX - r.left, e.clientY - r.top);
+}
+
+function queueTarget(e) {
+  const [x, y] = worldAt(e);
+  if (!Number.isFinite(x) || !Number.isFinite(y)) return;
+  pendingTarget = { x, y, timeStamp: e.timeStamp };
+  if (performance.now() - lastTargetSent >= displayInterval) flushTarget();
+}
+
+function flushTarget() {
+  if (!pendingTarget) return;
+  const p = pendingTarget;
+  pendingTarget = null;
+  if (!driving()) return;
+  lastTargetSent = performance.now();
+  send({ op: "target", x: p.x, y: p.y }, p.timeStamp);
+}
+
+canvas.addEventListener("pointerdown", (e) => {
+  if (e.button !== 0) return;
+  canvas.focus();
+  dragging = true;
+  canvas.setPointerCapture(e.pointerId);
+  queueTarget(e);
+  e.preventDefault();
+});
+canvas.addEventListener("pointermove", (e) => { if (dragging) queueTarget(e); });
+const endDrag = (e) => {
+  if (!dragging) return;
+  dragging = false;
+  queueTarget(e); flushTarget(); // the point released on is always sent
+};
+canvas.addEventListener("pointerup", endDrag);
+canvas.addEventListener("pointercancel", () => { dragging = false; pendingTarget = null; });
+
+// ---------------------------------------------------------------- velocity: keys and gamepad
+
+const held = new Set();
+let resendTimer = null;
+let padActive = false, lastPadSend = -Infinity;
+
+function keyVelocity() {
+  let vx = 0, vy = 0;
+  for (const code of held) { vx += KEYS[code][0]; vy += KEYS[code][1]; }
+  const norm = Math.hypot(vx, vy);
+  if (norm === 0) return null;
+  const v = +api.info.max_speed || 0;
+  return { vx: (v * vx) / norm, vy: (v * vy) / norm };
+}
+
+function sendKeys(timeStamp) {
+  const vel = keyVelocity();
+  if (vel) send({ op: "velocity", vx: vel.vx, vy: vel.vy }, timeStamp);
+  else send({ op: "hold" }, timeStamp);
+}
+
+/** Forget every held key (and the resend timer); `hold` sends a hold if a key was driving. */
+function releaseAll(hold) {
+  const was = held.size > 0;
+  held.clear();
+  if (resendTimer !== null) { clearInterval(resendTimer); resendTimer = null; }
+  if (hold && was && api.role === "control") send({ op: "hold" });
+}
+
+const typing = (el) => el && (el.tagName === "INPUT" || el.tagName === "SELECT" || el.tagName === "TEXTAREA");
+
+window.addEventListener("keydown", (e) => {
+  if (e.code === "Space" || e.key === " ") { // STOP, always, whatever has focus
+    e.preventDefault();
+    if (!e.repeat) stop(e.timeStamp);
+    return;
+  }
+  const code = KEYS[e.code] ? e.code : KEYS[e.key] ? e.key : null;
+  if (!code || e.ctrlKey || e.metaKey || e.altKey || typing(document.activeElement)) return;
+  e.preventDefault();
+  if (e.repeat || held.has(code) || !driving()) return;
+  held.add(code);
+  sendKeys(e.timeStamp);
+  if (resendTimer === null) resendTimer = setInterval(() => { if (driving()) sendKeys(); }, RESEND_MS);
+}, true);
+
+window.addEventListener("keyup", (e) => {
+  if (e.code === "Space" || e.key === " ") { e.preventDefault(); return; } // no button "click"
+  const code = KEYS[e.code] ? e.code : KEYS[e.key] ? e.key : null;
+  if (!code || !held.has(code)) return;
+  held.delete(code);
+  if (held.size === 0) {
+    clearInterval(resendTimer); resendTimer = null;
+    if (driving()) send({ op: "hold" }, e.timeStamp);
+  } else if (driving()) {
+    sendKeys(e.timeStamp);
+  }
+}, true);
+
+window.addEventListener("blur", () => releaseAll(true));
+document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(true); });
+
+function pollGamepad(now) {
+  if (!navigator.getGamepads || held.size || !driving()) return;
+  const pad = Array.from(navigator.getGamepads()).find((p) => p && p.connected && p.axes.length >= 2);
+  if (!pad) return;
+  const ax = pad.axes[0], ay = -pad.axes[1]; // stick y points down
+  const mag = Math.hypot(ax, ay);
+  if (mag < DEADZONE) {
+    if (padActive) { padActive = false; send({ op: "hold" }, now); }
+    return;
+  }
+  if (now - lastPadSend < RESEND_MS) return;
+  const speed = (+api.info.max_speed || 0) * Math.min(1, (mag - DEADZONE) / (1 - DEADZONE));
+  padActive = true; lastPadSend = now;
+  send({ op: "velocity", vx: (speed * ax) / mag, vy: (speed * ay) / mag }, pad.timestamp || now);
+}
+
+// ---------------------------------------------------------------- status and drawing
+
+const fmt = (v, digits = 3) => (typeof v === "number" && Number.isFinite(v) ? v.toFixed(digits) : "–");
+
+function formatEvent(ev) {
+  if (!ev) return "–";
+  const rest = Object.entries(ev).filter(([k]) => !["event", "t", "wall_time"].includes(k))
+    .map(([k, v]) => `${k}=${typeof v === "object" ? JSON.stringify(v) : v}`).join(" ");
+  return `${ev.event ?? "event"}${rest ? ` ${rest}` : ""}${typeof ev.t === "number" ? ` (t=${ev.t.toFixed(2)} s)` : ""}`;
+}
+
+function updateStatus() {
+  const h = state && state.header;
+  $("st-state").textContent = api.ended ? api.ended.state : h ? h.state : "–";
+  $("st-role").textContent = api.role === "control" ? "control" : api.role === "watch" ? "watching" : "–";
+  $("st-t").textContent = h ? `${fmt(h.t, 2)} s` : "–";
+  $("st-etilde").textContent = h ? `${fmt(h.e_tilde)} m·s` : "–";
+  $("st-worst").textContent = h && Number.isInteger(h.worst) ? `R${h.worst + 1}: ${fmt(h.worst_error)} m` : "–";
+  const tm = (h && h.timing) || {};
+  $("st-latency").textContent = `${fmt(tm.latency_ms_p50, 2)} / ${fmt(tm.latency_ms_p99, 2)} ms`;
+  $("st-misses").textContent = tm.deadline_misses ?? "–";
+  $("st-dropped").textContent = tm.dropped_frames ?? "–";
+  $("st-page").textContent = `${api.fps.toFixed(0)} frames/s${rtt === null ? "" : ` · rtt ${rtt.toFixed(1)} ms`}`;
+  $("st-event").textContent = formatEvent(api.lastEvent);
+}
+
+let fpsT0 = performance.now(), fpsFrames = 0, lastStatus = -Infinity;
+
+function frame(now) {
+  if (pendingTarget && now - lastTargetSent >= displayInterval * 0.9) flushTarget();
+  pollGamepad(now);
+  arena.draw();
+  plots.draw(now, state);
+  api.frames++;
+  if (now - fpsT0 >= 500) {
+    api.fps = ((api.frames - fpsFrames) * 1000) / (now - fpsT0);
+    fpsT0 = now; fpsFrames = api.frames;
+    if (api.fps > 20) displayInterval = 1000 / Math.min(120, api.fps);
+  }
+  if (now - lastStatus >= STATUS_MS) { lastStatus = now; updateStatus(); }
+  requestAnimationFrame(frame);
+}
+
+window.addEventListener("resize", () => plots.resize());
+setInterval(() => { if (api.connected) send({ op: "ping", id: performance.now() }); }, 2000);
+updateEnabled();
+connect();
+requestAnimationFrame(frame);
