@@ -48,7 +48,7 @@ class Ring {
   trace(ctx, row, sx, sy) {
     if (this.len < 2) return;
     const base = row * this.cap;
-    let k = (this.head - this.len + 1 + this.cap) % this.cap;
+    let k = (this.head - this.len + this.cap) % this.cap; // the oldest point
     ctx.moveTo(sx(this.xs[base + k]), sy(this.ys[base + k]));
     for (let j = 1; j < this.len; j++) {
       k = (k + 1) % this.cap;
@@ -252,7 +252,10 @@ export class Arena {
 
   drawBodies(st, sx, sy, uni, l, parents) {
     const ctx = this.ctx, d = st.data, n = st.n, s = this.scale;
-    const r = Math.max(2.5, Math.min(14, (uni ? Math.max(l, 0.08) : 0.06) * s));
+    // To scale, but never wider than a third of the mean spacing of a dense fleet.
+    const v = this.view || [-5, -5, 5, 5];
+    const spacing = Math.sqrt(((v[2] - v[0]) * (v[3] - v[1])) / Math.max(1, n)) * s;
+    const r = Math.max(2, Math.min(14, spacing / 3, (uni ? Math.max(l, 0.08) : 0.06) * s));
     const batches = [[COLORS.robot, 0], [COLORS.saturated, 1], [COLORS.leader, 2]];
     const kind = (i) => ((parents[i] ?? 0) < 0 ? 2 : st.saturated[i] ? 1 : 0);
     for (const [color, k] of batches) {
@@ -273,7 +276,7 @@ export class Arena {
       ctx.moveTo(x, y); ctx.lineTo(x + ls * Math.cos(th), y - ls * Math.sin(th));
     }
     ctx.stroke();
-    if (r < 4) return; // marks too small to see
+    if (r < 4 || n > MAX_TRAILS) return; // marks too small to see
     const q = Math.max(1.5, r / 4);
     ctx.fillStyle = COLORS.rearMark; ctx.beginPath();
     for (let i = 0; i < n; i++) {

@@ -4,6 +4,7 @@
 // For tests and benchmarks the page exposes `window.formtrackConsole` (read-only use):
 //   frames          number of arena frames drawn (one per requestAnimationFrame with the page visible)
 //   fps             frames drawn per second, measured over the last ~0.5 s
+//   drawMs          time (ms) one frame's drawing takes (arena and plots), a running mean
 //   states          number of state messages decoded
 //   lastState       the last state's JSON header ({seq, t, state, m, dm, target, n, e_tilde, ...})
 //   role            "control" | "watch" | null (not connected yet)
@@ -37,7 +38,7 @@ const KEYS = {
 const arena = new Arena($("arena"));
 const plots = new Plots($("plot-errors"), $("plot-delta"), $("wheels"), $("wheels-note"));
 const api = {
-  frames: 0, fps: 0, states: 0, lastState: null, role: null, info: null, connected: false,
+  frames: 0, fps: 0, drawMs: 0, states: 0, lastState: null, role: null, info: null, connected: false,
   ended: null, lastError: null, lastEvent: null, sent: 0, inputLatency: [],
   toScreen: (x, y) => arena.toScreen(x, y),
   toWorld: (px, py) => arena.toWorld(px, py),
@@ -164,9 +165,12 @@ function updateEnabled() {
   $("btn-take").disabled = api.role !== "watch" || !!api.ended;
 }
 
+let errorTimer = null;
 function showError(text) {
   api.lastError = text;
   $("st-error").textContent = text;
+  clearTimeout(errorTimer);
+  errorTimer = setTimeout(() => { $("st-error").textContent = ""; }, 8000);
 }
 
 // ---------------------------------------------------------------- controls
@@ -353,10 +357,10 @@ function updateStatus() {
   $("st-etilde").textContent = h ? `${fmt(h.e_tilde)} m·s` : "–";
   $("st-worst").textContent = h && Number.isInteger(h.worst) ? `R${h.worst + 1}: ${fmt(h.worst_error)} m` : "–";
   const tm = (h && h.timing) || {};
-  $("st-latency").textContent = `${fmt(tm.latency_ms_p50, 2)} / ${fmt(tm.latency_ms_p99, 2)} ms`;
+  $("st-latency").textContent = `p50 ${fmt(tm.latency_ms_p50, 1)} · p99 ${fmt(tm.latency_ms_p99, 1)} ms`;
   $("st-misses").textContent = tm.deadline_misses ?? "–";
   $("st-dropped").textContent = tm.dropped_frames ?? "–";
-  $("st-page").textContent = `${api.fps.toFixed(0)} frames/s${rtt === null ? "" : ` · rtt ${rtt.toFixed(1)} ms`}`;
+  $("st-page").textContent = `${api.fps.toFixed(0)} fps${rtt === null ? "" : ` · rtt ${rtt.toFixed(0)} ms`}`;
   $("st-event").textContent = formatEvent(api.lastEvent);
 }
 
@@ -365,8 +369,10 @@ let fpsT0 = performance.now(), fpsFrames = 0, lastStatus = -Infinity;
 function frame(now) {
   if (pendingTarget && now - lastTargetSent >= displayInterval * 0.9) flushTarget();
   pollGamepad(now);
+  const t0 = performance.now();
   arena.draw();
   plots.draw(now, state);
+  api.drawMs = 0.9 * api.drawMs + 0.1 * (performance.now() - t0);
   api.frames++;
   if (now - fpsT0 >= 500) {
     api.fps = ((api.frames - fpsFrames) * 1000) / (now - fpsT0);

@@ -64,7 +64,7 @@ export function stateFromJson(msg) {
   const header = {
     seq: msg.seq, t: msg.t, state: msg.state, m: msg.m, dm: msg.dm, target: msg.target, n,
     e_tilde: msg.e_tilde, delta_norm: msg.delta_norm, worst: msg.worst,
-    worst_error: msg.error_norms ? msg.error_norms[msg.worst] : null,
+    worst_error: msg.worst_error ?? (msg.error_norms ? msg.error_norms[msg.worst] : null),
     timing: msg.timing, event: msg.event,
   };
   return { header, n, data, saturated };

@@ -33,9 +33,9 @@ function makePlot(el, labels, stroke) {
     label, stroke: stroke(j), width: 1.25, points: { show: false },
   })));
   return new window.uPlot({
-    width: Math.max(200, el.clientWidth), height: 130, series,
-    scales: { x: { time: false } },
-    legend: { show: labels.length <= 6 },
+    width: Math.max(200, el.clientWidth), height: 110, series,
+    scales: { x: { time: false }, y: { range: (u, lo, hi) => [0, hi > 0 ? 1.1 * hi : 1] } },
+    legend: { show: labels.length <= 6, live: false },
     cursor: { drag: { x: false, y: false } },
     axes: [{ size: 28 }, { size: 44 }],
   }, [[]].concat(labels.map(() => [])), el);
@@ -91,7 +91,7 @@ export class Plots {
 
   resize() {
     for (const [plot, el] of [[this.errors, this.errorsEl], [this.delta, this.deltaEl]]) {
-      if (plot && el.clientWidth) plot.setSize({ width: el.clientWidth, height: 130 });
+      if (plot && el.clientWidth) plot.setSize({ width: el.clientWidth, height: 110 });
     }
   }
 
@@ -115,7 +115,7 @@ export class Plots {
     this.wheelsNote.textContent = `max |w| ${top.toFixed(3)} · ${nsat} of ${n} saturated`;
     const mid = H / 2, k = (mid - 4) / this.wheelMax;
     const slots = Math.min(n, Math.floor(W / 3)); // robots per column when n is large
-    const per = n / slots, bw = W / slots;
+    const per = n / slots, bw = Math.min(24, W / slots);
     for (let s = 0; s < slots; s++) {
       let wr = 0, wl = 0, sat = 0;
       for (let i = Math.floor(s * per); i < Math.floor((s + 1) * per); i++) {
