@@ -69,3 +69,7 @@ def lemniscate() -> Lemniscate:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+# The console fixtures (console_server, console_factory), shared by the protocol and browser tests.
+from console_fixtures import console_factory, console_server  # noqa: E402, F401
