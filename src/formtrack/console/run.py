@@ -188,6 +188,7 @@ def run_console(
     else:
         with claim_folder(folder, False) as staging:
             sim = SimSession(scenario, staging, duration, speed)
+            sim.report_folder = folder
             session = sim
             with stop_on_signals(sim.stop_request):
                 _serve(sim, sim.run_loop, host, port, token, open_browser, say)

@@ -37,7 +37,8 @@ from formtrack.runtime.process import StopRequest
 from formtrack.runtime.rig import Rig, controller_config
 from formtrack.safety import Avoidance
 from formtrack.scenario import Scenario
-from formtrack.scenario.changes import SETTABLE, SHAPE_CHOICES, apply_change
+from formtrack.scenario.changes import SETTABLE as SETTABLE
+from formtrack.scenario.changes import SHAPE_CHOICES, apply_change
 from formtrack.sim.sampled import Sample, SampledRun
 
 #: The states a console run goes through: ``ready`` (nothing moves until ``start``),
@@ -202,6 +203,8 @@ class _Base(Session):
     ) -> None:
         self.original = scenario
         self.folder = folder
+        #: The folder named to the operator (the final one, where ``folder`` is a staging one).
+        self.report_folder = folder
         self.duration = duration
         self.mode = mode
         self.path: Path = scenario.build_path()
@@ -368,7 +371,7 @@ class _Base(Session):
     def _end(self, state: RunState, reason: str) -> None:
         self._state = state
         self.end_reason = reason
-        self._event("end", self._last_t, state=state, reason=reason, folder=str(self.folder))
+        self._event("end", self._last_t, state=state, reason=reason, folder=str(self.report_folder))
         latest = self._latest
         if latest is not None:
             self._latest = dataclasses.replace(latest, seq=latest.seq + 1, state=state)
