@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 pytest.importorskip("websockets")
-from websockets.sync.client import connect  # noqa: E402
+from websockets.sync.client import connect
 
-import formtrack as ft  # noqa: E402
-from formtrack.cli import main  # noqa: E402
+import formtrack as ft
+from formtrack.cli import main
 
 URL = re.compile(r"^console: http://127\.0\.0\.1:(\d+)/\?token=(\S+)$")
 WAIT = 60.0  # a safety net: a hung console fails the test with this message
