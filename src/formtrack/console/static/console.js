@@ -14,6 +14,7 @@
 //   lastError       the last {"type": "error"} message text, or null
 //   lastEvent       the last session event (a dict as in events.jsonl), or null
 //   sent            the client messages sent, as a count
+//   sentOps         the same by op: {"target": 12, "velocity": 3, "ping": 2, ...}
 //   inputLatency    event-to-send latencies (ms) of the last 1000 inputs (drag, click, keys, gamepad):
 //                   performance.now() at ws.send minus the input event's timeStamp
 //   toScreen(x, y)  world (m) -> [px, py] CSS pixels relative to the arena canvas' top-left corner
@@ -39,7 +40,7 @@ const arena = new Arena($("arena"));
 const plots = new Plots($("plot-errors"), $("plot-delta"), $("wheels"), $("wheels-note"));
 const api = {
   frames: 0, fps: 0, drawMs: 0, states: 0, lastState: null, role: null, info: null, connected: false,
-  ended: null, lastError: null, lastEvent: null, sent: 0, inputLatency: [],
+  ended: null, lastError: null, lastEvent: null, sent: 0, sentOps: {}, inputLatency: [],
   toScreen: (x, y) => arena.toScreen(x, y),
   toWorld: (px, py) => arena.toWorld(px, py),
   colors: COLORS,
@@ -87,6 +88,7 @@ function send(msg, timeStamp) {
   if (!ws || ws.readyState !== WebSocket.OPEN) return false;
   ws.send(JSON.stringify(msg));
   api.sent++;
+  api.sentOps[msg.op] = (api.sentOps[msg.op] || 0) + 1;
   if (timeStamp !== undefined) {
     api.inputLatency.push(performance.now() - timeStamp);
     if (api.inputLatency.length > 1000) api.inputLatency.shift();
@@ -234,12 +236,14 @@ function queueTarget(e) {
   if (performance.now() - lastTargetSent >= displayInterval) flushTarget();
 }
 
+let lastTarget = null; // [x, y] sent last: the same point is not sent twice in a row
 function flushTarget() {
   if (!pendingTarget) return;
   const p = pendingTarget;
   pendingTarget = null;
-  if (!driving()) return;
+  if (!driving() || (lastTarget && lastTarget[0] === p.x && lastTarget[1] === p.y)) return;
   lastTargetSent = performance.now();
+  lastTarget = [p.x, p.y];
   send({ op: "target", x: p.x, y: p.y }, p.timeStamp);
 }
 
