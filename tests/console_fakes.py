@@ -23,6 +23,7 @@ from formtrack.errors import ConsoleInputError
 #: Offsets of the followers from the leader (m), non-unit and not axis-aligned.
 OFFSETS = np.array([[-0.43, 0.29], [-0.37, -0.61], [0.52, -0.38], [-0.81, 0.17]])
 DEAD_MAN_S = 0.5
+HISTORY = 512
 CHOICES = {
     "control.law": ("gamma1", "gamma2", "none"),
     "control.velocities": ("exact", "approximate"),
@@ -67,6 +68,8 @@ class FakeSession(Session):
         )
         self.clock = clock
         self.calls: list[tuple[Any, ...]] = []
+        self.history: dict[int, Frame] = {}  # the last HISTORY frames published, by seq
+        self._called = threading.Condition()
         self.params: dict[str, Any] = {
             "law": "gamma2",
             "velocities": "approximate",
@@ -95,10 +98,25 @@ class FakeSession(Session):
         self._ticking = threading.Event()
         self.advance()
 
+    # -- what the tests read ---------------------------------------------------------------
+
+    def _record(self, call: tuple[Any, ...]) -> None:
+        with self._called:
+            self.calls.append(call)
+            self._called.notify_all()
+
+    def wait_call(self, name: str, count: int = 1, timeout: float = 10.0) -> list[tuple[Any, ...]]:
+        """Wait until ``count`` calls named ``name`` were recorded; those calls. ``timeout`` is
+        a safety net: when it passes, the calls so far are returned (the test's assertion
+        on them then fails with what was recorded)."""
+        with self._called:
+            self._called.wait_for(lambda: sum(c[0] == name for c in self.calls) >= count, timeout)
+            return [c for c in self.calls if c[0] == name]
+
     # -- what the server reads ---------------------------------------------------------------
 
     def info(self) -> dict[str, Any]:
-        self.calls.append(("info",))
+        self._record(("info",))
         parents = [*range(1, self.n), -1] if self.n > 1 else [-1]
         return {
             "name": "fake",
@@ -142,41 +160,41 @@ class FakeSession(Session):
             )
 
     def target(self, x: float, y: float) -> None:
-        self.calls.append(("target", x, y))
+        self._record(("target", x, y))
         self._drive_check("target")
         with self._lock:
             self.goal, self.speed = np.array([x, y], dtype=float), None
 
     def velocity(self, vx: float, vy: float) -> None:
-        self.calls.append(("velocity", vx, vy))
+        self._record(("velocity", vx, vy))
         self._drive_check("velocity")
         with self._lock:
             self.speed, self.speed_at, self.goal = np.array([vx, vy]), self.clock(), None
 
     def hold(self) -> None:
-        self.calls.append(("hold",))
+        self._record(("hold",))
         self._drive_check("hold")
         with self._lock:
             self.goal, self.speed = None, None
 
     def start(self) -> None:
-        self.calls.append(("start",))
+        self._record(("start",))
         self._command("running", "start")
 
     def pause(self) -> None:
-        self.calls.append(("pause",))
+        self._record(("pause",))
         self._command("paused", "pause")
 
     def stop(self, reason: str = "operator stop (console)") -> None:
-        self.calls.append(("stop", reason))
+        self._record(("stop", reason))
         self._end("stopped", "stop", reason=reason)
 
     def finish(self) -> None:
-        self.calls.append(("finish",))
+        self._record(("finish",))
         self._end("finished", "finish", reason="operator finish (console)", folder=self.folder)
 
     def set(self, path: str, value: Any) -> None:
-        self.calls.append(("set", path, value))
+        self._record(("set", path, value))
         if path not in SETTABLE:
             raise ConsoleInputError(f"set.path: must be one of {', '.join(SETTABLE)}, got {path!r}")
         key = path.split(".")[1]
@@ -281,6 +299,8 @@ class FakeSession(Session):
             },
             event=self.events[-1] if self.events else None,
         )
+        self.history[self.seq] = self._latest
+        self.history.pop(self.seq - HISTORY, None)
 
     def tick_every(self, period: float) -> None:
         """Publish a sample every ``period`` seconds from a background thread until the run

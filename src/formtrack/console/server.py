@@ -55,8 +55,9 @@ SECURITY_HEADERS = {
     "X-Frame-Options": "DENY",
 }
 REFUSED = "formtrack console: missing or wrong token; open the URL that formtrack console printed\n"
-#: The largest WebSocket message the transport reads; larger ones close the connection (1009).
-WS_MAX_SIZE = 64 * 1024
+#: The largest WebSocket message the transport reads (1 MiB): anything longer than 4096 bytes
+#: up to it is answered with an error; a longer one closes the connection (code 1009).
+WS_MAX_SIZE = 1 << 20
 TOKEN_RULE = re.compile(r"[A-Za-z0-9_-]{16,256}")
 #: How long uvicorn may take to close the last connections when it stops (s).
 SHUTDOWN_GRACE_S = 3.0
