@@ -169,6 +169,16 @@ def test_hardware_libraries_only_in_runtime(path: Path) -> None:
         )
 
 
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
+def test_web_libraries_only_in_console(path: Path) -> None:
+    if _top(path) == "console":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] not in ("starlette", "uvicorn", "websockets"), (
+            f"{path.relative_to(SRC)} imports {name}"
+        )
+
+
 def test_no_eval_or_exec_in_the_package() -> None:
     for path in _modules():
         for node in ast.walk(ast.parse(path.read_text())):
