@@ -120,13 +120,24 @@ class Hub:
         self._tasks = []
 
     async def _watch_end(self) -> None:
-        while not await asyncio.to_thread(self.session.wait, END_POLL_S):
+        while not await self._ended_now():
             pass
         self._pump_events()
         self.ended = True
         await self._close_all(self.end_message(), 1000, "the run has ended")
         for callback in self.on_end:
             callback()
+
+    async def _ended_now(self) -> bool:
+        try:
+            return await asyncio.to_thread(self.session.wait, END_POLL_S)
+        except Exception:  # a broken wait must not hide the end: look at `ended` instead
+            LOG.exception("session.wait() failed")
+            await asyncio.sleep(END_POLL_S)
+            try:
+                return bool(self.session.ended)
+            except Exception:
+                return False
 
     async def _close_all(self, last: dict[str, Any] | None, code: int, reason: str) -> None:
         clients = list(self.clients.values())
@@ -188,6 +199,8 @@ class Hub:
                     self._close(client, 1008, "rate limit")
                     break
                 self._on_message(client, message)
+        except Exception:  # whatever happened to this connection, the others go on
+            LOG.exception("client %d: connection failed", client.id)
         finally:
             await self._leave(client)
 
@@ -363,16 +376,22 @@ class Hub:
             if wait > 0:
                 await asyncio.sleep(min(wait, period))
                 continue
-            frame = self.session.latest()
-            if frame is None or frame.seq == last_seq or client.state_pending:
-                await asyncio.sleep(period)
-                continue
-            try:
-                data = self.encoded(frame, client.format)
-            except Exception:
-                LOG.exception("frame %d could not be encoded", frame.seq)
+            fresh = self._fresh_state(client, last_seq)
+            if fresh is None:
                 await asyncio.sleep(period)
                 continue
             client.state_pending = True
+            last_seq, data = fresh
             self._offer(client, _State(data))
-            last_seq, last_sent = frame.seq, self.clock()
+            last_sent = self.clock()
+
+    def _fresh_state(self, client: Client, last_seq: int | None) -> tuple[int, str | bytes] | None:
+        """``(seq, message)`` of the latest frame if it is new and the client is ready."""
+        try:
+            frame = self.session.latest()
+            if frame is None or frame.seq == last_seq or client.state_pending:
+                return None
+            return frame.seq, self.encoded(frame, client.format)
+        except Exception:
+            LOG.exception("client %d: the state could not be read or encoded", client.id)
+            return None

@@ -347,6 +347,8 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in "biu" or (value.dtype.kind == "f" and np.isfinite(value).all()):
+            return value.tolist()  # the common case, without a walk over every number
         return jsonable(value.tolist())
     if isinstance(value, np.bool_):
         return bool(value)

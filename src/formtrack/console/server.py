@@ -378,7 +378,7 @@ class ConsoleServer:
 
         def started() -> None:
             self._loop = asyncio.get_running_loop()
-            LOG.info("console: %s", self.url)
+            LOG.info("console listening on http://%s:%d/", _url_host(self.host), self.port)
             if ready is not None:
                 ready(self.url)
             with self._lock:
