@@ -9,6 +9,8 @@ waits are on events, with timeouts only as safety nets.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import threading
 from typing import Any
 
@@ -304,3 +306,23 @@ def test_a_port_in_use_is_one_line(console_factory: Any) -> None:
     served = console_factory()
     with pytest.raises(ConsoleInputError, match=rf"^--port {served.port}: cannot listen on 127"):
         ConsoleServer(FakeSession(1), port=served.port).serve()
+
+
+def test_serve_leaves_the_signals_to_its_caller() -> None:
+    """serve() in the main thread: SIGINT reaches the caller's handler (which stops the session,
+    as the CLI does), uvicorn installs none, and serve() returns."""
+    session = FakeSession(2)
+    previous = signal.getsignal(signal.SIGINT)
+    mine = lambda signum, frame: session.stop("SIGINT (the caller's handler)")  # noqa: E731
+    signal.signal(signal.SIGINT, mine)
+    try:
+
+        def interrupt(url: str) -> None:
+            assert signal.getsignal(signal.SIGINT) is mine
+            threading.Timer(0.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+
+        serve(session, ready=interrupt)
+        assert signal.getsignal(signal.SIGINT) is mine
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert session.calls[-1] == ("stop", "SIGINT (the caller's handler)")
