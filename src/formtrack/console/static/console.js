@@ -17,6 +17,8 @@
 //   sentOps         the same by op: {"target": 12, "velocity": 3, "ping": 2, ...}
 //   inputLatency    event-to-send latencies (ms) of the last 1000 inputs (drag, click, keys, gamepad):
 //                   performance.now() at ws.send minus the input event's timeStamp
+//   inputLog        the same inputs as [message, event time, send time] (ms since the Unix epoch,
+//                   by Date.now() at the send), to match them with what the server received
 //   toScreen(x, y)  world (m) -> [px, py] CSS pixels relative to the arena canvas' top-left corner
 //   toWorld(px, py) the inverse
 //   colors          the arena's colours (COLORS in arena.js)
@@ -40,7 +42,7 @@ const arena = new Arena($("arena"));
 const plots = new Plots($("plot-errors"), $("plot-delta"), $("wheels"), $("wheels-note"));
 const api = {
   frames: 0, fps: 0, drawMs: 0, states: 0, lastState: null, role: null, info: null, connected: false,
-  ended: null, lastError: null, lastEvent: null, sent: 0, sentOps: {}, inputLatency: [],
+  ended: null, lastError: null, lastEvent: null, sent: 0, sentOps: {}, inputLatency: [], inputLog: [],
   toScreen: (x, y) => arena.toScreen(x, y),
   toWorld: (px, py) => arena.toWorld(px, py),
   colors: COLORS,
@@ -90,8 +92,11 @@ function send(msg, timeStamp) {
   api.sent++;
   api.sentOps[msg.op] = (api.sentOps[msg.op] || 0) + 1;
   if (timeStamp !== undefined) {
-    api.inputLatency.push(performance.now() - timeStamp);
-    if (api.inputLatency.length > 1000) api.inputLatency.shift();
+    const now = performance.now();
+    api.inputLatency.push(now - timeStamp);
+    const wall = Date.now(); // the system clock (performance.timeOrigin may drift from it)
+    api.inputLog.push([msg, wall - (now - timeStamp), wall]);
+    if (api.inputLatency.length > 1000) { api.inputLatency.shift(); api.inputLog.shift(); }
   }
   return true;
 }
@@ -223,6 +228,10 @@ let dragging = false;
 let pendingTarget = null; // {x, y, timeStamp}: throttled to the display rate
 let lastTargetSent = -Infinity;
 let displayInterval = 1000 / 60;
+// Targets go out at once unless one went out less than half a frame ago (and never more than
+// ~166/s, under the server's 200 messages/s); a held-back one goes at the next frame. Browsers
+// deliver pointer moves frame-aligned, so in practice that is one target per displayed frame.
+const targetSpacing = () => Math.max(displayInterval / 2, 6);
 
 function worldAt(e) {
   const r = canvas.getBoundingClientRect();
@@ -233,7 +242,7 @@ function queueTarget(e) {
   const [x, y] = worldAt(e);
   if (!Number.isFinite(x) || !Number.isFinite(y)) return;
   pendingTarget = { x, y, timeStamp: e.timeStamp };
-  if (performance.now() - lastTargetSent >= displayInterval) flushTarget();
+  if (performance.now() - lastTargetSent >= targetSpacing()) flushTarget();
 }
 
 let lastTarget = null; // [x, y] sent last: the same point is not sent twice in a row
@@ -371,7 +380,7 @@ function updateStatus() {
 let fpsT0 = performance.now(), fpsFrames = 0, lastStatus = -Infinity;
 
 function frame(now) {
-  if (pendingTarget && now - lastTargetSent >= displayInterval * 0.9) flushTarget();
+  if (performance.now() - lastTargetSent >= targetSpacing()) flushTarget();
   pollGamepad(now);
   const t0 = performance.now();
   arena.draw();

@@ -34,7 +34,9 @@ function makePlot(el, labels, stroke) {
   })));
   return new window.uPlot({
     width: Math.max(200, el.clientWidth), height: 110, series,
-    scales: { x: { time: false }, y: { range: (u, lo, hi) => [0, hi > 0 ? 1.1 * hi : 1] } },
+    scales: {
+      x: { time: false, range: (u, lo, hi) => (hi < WINDOW ? [0, WINDOW] : [hi - WINDOW, hi]) },
+      y: { range: (u, lo, hi) => [0, hi > 0 ? 1.1 * hi : 1] } },
     legend: { show: labels.length <= 6, live: false },
     cursor: { drag: { x: false, y: false } },
     axes: [{ size: 28 }, { size: 44 }],
