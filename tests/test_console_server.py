@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from starlette.websockets import WebSocket
 from websockets.exceptions import InvalidStatus
 
 from console_client import (
@@ -37,8 +38,10 @@ from formtrack.console.server import (
     check_host,
     check_token,
     console_url,
+    is_wildcard,
     origins_of,
     serve,
+    websocket_refusal,
 )
 from formtrack.errors import ConsoleInputError
 
@@ -326,3 +329,36 @@ def test_serve_leaves_the_signals_to_its_caller() -> None:
     finally:
         signal.signal(signal.SIGINT, previous)
     assert session.calls[-1] == ("stop", "SIGINT (the caller's handler)")
+
+
+def _scope(headers: dict[str, str], query: str) -> dict[str, Any]:
+    return {
+        "type": "websocket",
+        "path": "/ws",
+        "query_string": query.encode(),
+        "headers": [(k.lower().encode(), v.encode()) for k, v in headers.items()],
+    }
+
+
+def test_origin_rules_of_a_console_bound_to_every_interface() -> None:
+    """With --host 0.0.0.0 (and a token) the page's origin is the address it was loaded from,
+    the Host it connects to; anything else is still refused. Checked on request scopes: no
+    socket is opened beyond 127.0.0.1 in the tests."""
+    token = "t0k3n-of-the-lab-run"
+    allowed = origins_of("0.0.0.0", 8421)
+
+    def check(origin: str, host: str, wildcard: bool = True, query: str = "token=" + token) -> Any:
+        ws = WebSocket(_scope({"Origin": origin, "Host": host}, query), _never, _never)
+        return websocket_refusal(ws, token, allowed, 8421, wildcard)
+
+    assert check("http://192.168.1.5:8421", "192.168.1.5:8421") is None
+    assert check("http://0.0.0.0:8421", "0.0.0.0:8421") is None
+    assert "not this console's" in check("http://evil.example", "192.168.1.5:8421")
+    assert "not this console's" in check("http://192.168.1.5:9000", "192.168.1.5:9000")
+    assert "not this console's" in check("http://192.168.1.5:8421", "192.168.1.5:8421", False)
+    assert "wrong token" in check("http://192.168.1.5:8421", "192.168.1.5:8421", query="token=x")
+    assert is_wildcard("0.0.0.0") and is_wildcard("::") and not is_wildcard("127.0.0.1")
+
+
+async def _never(*args: Any) -> Any:
+    raise AssertionError("the refusal check sends and receives nothing")

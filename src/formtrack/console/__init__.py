@@ -4,8 +4,10 @@ online and watches every run live (``formtrack console``).
 - :mod:`formtrack.console.session`: the run behind the page (simulated in real time, emulated
   or real robots), one thread, driven through a small thread-safe API (:class:`Session`);
 - :mod:`formtrack.console.protocol`: the WebSocket protocol, every client message validated;
+- :mod:`formtrack.console.hub`: the WebSocket clients (one controls, the others watch), their
+  commands, the state and event streams, the end of the run;
 - :mod:`formtrack.console.server`: the Starlette application served by uvicorn (token,
-  ``Origin`` check, one controlling client, dead man, rate limits);
+  ``Origin`` check, security headers), :func:`~formtrack.console.server.serve`;
 - ``static/``: the page (plain files, no build step, nothing loaded from elsewhere).
 
 The protocol and the security model are documented in ``docs/console.md``.

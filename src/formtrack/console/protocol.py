@@ -365,7 +365,10 @@ def jsonable(value: Any) -> Any:
 
 def dumps(value: Any) -> str:
     """Compact JSON text of :func:`jsonable` ``(value)`` (never a NaN literal)."""
-    return json.dumps(jsonable(value), separators=(",", ":"), allow_nan=False)
+    try:  # plain JSON types already (encode_json's output): no walk over every number
+        return json.dumps(value, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):
+        return json.dumps(jsonable(value), separators=(",", ":"), allow_nan=False)
 
 
 def _pair(values: Any) -> list[float | None] | None:

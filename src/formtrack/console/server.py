@@ -201,6 +201,7 @@ def console_app(
     """
     hub = Hub(session, clock)
     allowed = origins_of(host, port, origins)
+    wildcard = is_wildcard(host)
     folder = static_folder()
 
     async def index(request: Request) -> Response:
@@ -217,7 +218,7 @@ def console_app(
             return PlainTextResponse("formtrack console: session.info() failed\n", 500)
 
     async def ws(websocket: WebSocket) -> None:
-        refusal = _ws_refusal(websocket, token, allowed)
+        refusal = websocket_refusal(websocket, token, allowed, port, wildcard)
         if refusal is not None:
             LOG.warning("WebSocket refused: %s", refusal)
             if "websocket.http.response" in websocket.scope.get("extensions", {}):
@@ -252,14 +253,34 @@ async def _missing(scope: Scope, receive: Receive, send: Send) -> None:
     await missing(scope, receive, send)
 
 
-def _ws_refusal(websocket: WebSocket, token: str, allowed: frozenset[str]) -> str | None:
+def is_wildcard(host: str) -> bool:
+    """True for the addresses that mean every interface (``0.0.0.0``, ``::``)."""
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_unspecified
+    except ValueError:
+        return False
+
+
+def websocket_refusal(
+    websocket: WebSocket, token: str, allowed: frozenset[str], port: int, wildcard: bool
+) -> str | None:
+    """Why the WebSocket must be refused (a missing or wrong token, a foreign ``Origin``), or
+    None to accept it."""
     given, _ = _given_token(websocket.scope)
     if not _token_ok(given, token):
         return f"{'wrong' if given else 'no'} token; open the URL that formtrack console printed"
     origin = websocket.headers.get("origin")
-    if origin is not None and origin.lower().rstrip("/") not in allowed:
-        return f"Origin {origin[:100]!r} is not this console's; refused"
-    return None
+    if origin is None:
+        return None
+    origin = origin.lower().rstrip("/")
+    if origin in allowed:
+        return None
+    # Bound to every interface the console has no single name: the page's own origin is then
+    # the address it was loaded from, i.e. the Host it connects to (on our port).
+    host = websocket.headers.get("host", "").lower()
+    if wildcard and origin == f"http://{host}" and host.rpartition(":")[2] == str(port):
+        return None
+    return f"Origin {origin[:100]!r} is not this console's; refused"
 
 
 class _Uvicorn(uvicorn.Server):
