@@ -229,7 +229,7 @@ class Hub:
             self.controller = None
             LOG.info("controlling client %d left; the reference holds", client.id)
             if not self.ended:
-                self._call(client, "hold", self.session.hold)
+                self._hold()
         else:
             LOG.info("client %d left", client.id)
         if client.stream is not None:
@@ -340,6 +340,15 @@ class Hub:
             LOG.exception("client %d: session.%s failed", client.id, op)
             self._refuse(client, f"{op}: the session failed: {p.show(str(exc), 200)}", op)
 
+    def _hold(self) -> None:
+        """Hold the reference on the server's own account (no client asked: nobody to answer)."""
+        try:
+            self.session.hold()
+        except ConsoleInputError as exc:  # e.g. a path that cannot be driven: nothing to hold
+            LOG.debug("session.hold() refused: %s", exc)
+        except Exception:
+            LOG.exception("session.hold() failed")
+
     def _take_control(self, client: Client) -> None:
         old = self.controller
         if old != client.id:
@@ -349,7 +358,7 @@ class Hub:
                 previous.role = "watch"
                 self._send(previous, {"type": "role", "role": "watch"})
                 # The old controller may have been driving: hold until the new one drives.
-                self._call(client, "hold", self.session.hold)
+                self._hold()
             LOG.info("client %d takes control (from %s)", client.id, old)
         self._send(client, {"type": "role", "role": "control"})
 

@@ -59,6 +59,10 @@ REFUSED = "formtrack console: missing or wrong token; open the URL that formtrac
 #: up to it is answered with an error; a longer one closes the connection (code 1009).
 WS_MAX_SIZE = 1 << 20
 TOKEN_RULE = re.compile(r"[A-Za-z0-9_-]{16,256}")
+#: WebSocket keepalive (s): a peer that vanished without closing (a laptop lid, a lost network)
+#: is noticed within about PING_INTERVAL_S + PING_TIMEOUT_S, and a lost controller then holds.
+PING_INTERVAL_S = 2.5
+PING_TIMEOUT_S = 5.0
 #: How long uvicorn may take to close the last connections when it stops (s).
 SHUTDOWN_GRACE_S = 3.0
 
@@ -391,6 +395,8 @@ class ConsoleServer:
             ws="websockets-sansio",
             ws_max_size=WS_MAX_SIZE,
             ws_per_message_deflate=False,
+            ws_ping_interval=PING_INTERVAL_S,
+            ws_ping_timeout=PING_TIMEOUT_S,
             lifespan="on",
             log_config=None,
             access_log=False,
