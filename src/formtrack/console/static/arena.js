@@ -184,10 +184,12 @@ export class Arena {
     c.stroke();
     c.fillStyle = COLORS.gridLabel; c.font = "11px system-ui, sans-serif"; c.textBaseline = "top";
     for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
-      c.fillText(`${x.toFixed(digits)} m`, this.toScreen(x, 0)[0] + 3, this.cssH - 14);
+      const px = this.toScreen(x, 0)[0];
+      if (px > 44) c.fillText(`${x.toFixed(digits)} m`, px + 3, this.cssH - 14); // clear of y labels
     }
     for (let y = Math.ceil(wy0 / step) * step; y <= wy1; y += step) {
-      c.fillText(`${y.toFixed(digits)} m`, 3, this.toScreen(0, y)[1] + 2);
+      const py = this.toScreen(0, y)[1];
+      if (py < this.cssH - 30) c.fillText(`${y.toFixed(digits)} m`, 3, py + 2); // clear of x labels
     }
     const arena = this.info && this.info.arena;
     if (Array.isArray(arena) && arena.length >= 3) {

@@ -72,7 +72,7 @@ function connect() {
     else onState(safeDecode(ev.data));
   };
   ws.onclose = () => {
-    api.connected = false; setRole(null);
+    api.connected = false; setRole(null); updateStatus();
     document.body.classList.add("disconnected");
     if (api.ended) return;
     $("role-badge").textContent = "disconnected: reconnecting…";
@@ -155,6 +155,7 @@ function onEnd(msg) {
   document.body.classList.add("ended");
   releaseAll(false);
   updateEnabled();
+  updateStatus();
 }
 
 function setRole(role) {
