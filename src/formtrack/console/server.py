@@ -55,9 +55,14 @@ SECURITY_HEADERS = {
     "X-Frame-Options": "DENY",
 }
 REFUSED = "formtrack console: missing or wrong token; open the URL that formtrack console printed\n"
-#: The largest WebSocket message the transport reads; larger ones close the connection (1009).
-WS_MAX_SIZE = 64 * 1024
+#: The largest WebSocket message the transport reads (1 MiB): anything longer than 4096 bytes
+#: up to it is answered with an error; a longer one closes the connection (code 1009).
+WS_MAX_SIZE = 1 << 20
 TOKEN_RULE = re.compile(r"[A-Za-z0-9_-]{16,256}")
+#: WebSocket keepalive (s): a peer that vanished without closing (a laptop lid, a lost network)
+#: is noticed within about PING_INTERVAL_S + PING_TIMEOUT_S, and a lost controller then holds.
+PING_INTERVAL_S = 2.5
+PING_TIMEOUT_S = 5.0
 #: How long uvicorn may take to close the last connections when it stops (s).
 SHUTDOWN_GRACE_S = 3.0
 
@@ -200,6 +205,7 @@ def console_app(
     """
     hub = Hub(session, clock)
     allowed = origins_of(host, port, origins)
+    wildcard = is_wildcard(host)
     folder = static_folder()
 
     async def index(request: Request) -> Response:
@@ -216,7 +222,7 @@ def console_app(
             return PlainTextResponse("formtrack console: session.info() failed\n", 500)
 
     async def ws(websocket: WebSocket) -> None:
-        refusal = _ws_refusal(websocket, token, allowed)
+        refusal = websocket_refusal(websocket, token, allowed, port, wildcard)
         if refusal is not None:
             LOG.warning("WebSocket refused: %s", refusal)
             if "websocket.http.response" in websocket.scope.get("extensions", {}):
@@ -251,14 +257,34 @@ async def _missing(scope: Scope, receive: Receive, send: Send) -> None:
     await missing(scope, receive, send)
 
 
-def _ws_refusal(websocket: WebSocket, token: str, allowed: frozenset[str]) -> str | None:
+def is_wildcard(host: str) -> bool:
+    """True for the addresses that mean every interface (``0.0.0.0``, ``::``)."""
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_unspecified
+    except ValueError:
+        return False
+
+
+def websocket_refusal(
+    websocket: WebSocket, token: str, allowed: frozenset[str], port: int, wildcard: bool
+) -> str | None:
+    """Why the WebSocket must be refused (a missing or wrong token, a foreign ``Origin``), or
+    None to accept it."""
     given, _ = _given_token(websocket.scope)
     if not _token_ok(given, token):
         return f"{'wrong' if given else 'no'} token; open the URL that formtrack console printed"
     origin = websocket.headers.get("origin")
-    if origin is not None and origin.lower().rstrip("/") not in allowed:
-        return f"Origin {origin[:100]!r} is not this console's; refused"
-    return None
+    if origin is None:
+        return None
+    origin = origin.lower().rstrip("/")
+    if origin in allowed:
+        return None
+    # Bound to every interface the console has no single name: the page's own origin is then
+    # the address it was loaded from, i.e. the Host it connects to (on our port).
+    host = websocket.headers.get("host", "").lower()
+    if wildcard and origin == f"http://{host}" and host.rpartition(":")[2] == str(port):
+        return None
+    return f"Origin {origin[:100]!r} is not this console's; refused"
 
 
 class _Uvicorn(uvicorn.Server):
@@ -369,6 +395,8 @@ class ConsoleServer:
             ws="websockets-sansio",
             ws_max_size=WS_MAX_SIZE,
             ws_per_message_deflate=False,
+            ws_ping_interval=PING_INTERVAL_S,
+            ws_ping_timeout=PING_TIMEOUT_S,
             lifespan="on",
             log_config=None,
             access_log=False,
@@ -377,7 +405,7 @@ class ConsoleServer:
 
         def started() -> None:
             self._loop = asyncio.get_running_loop()
-            LOG.info("console: %s", self.url)
+            LOG.info("console listening on http://%s:%d/", _url_host(self.host), self.port)
             if ready is not None:
                 ready(self.url)
             with self._lock:
