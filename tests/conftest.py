@@ -5,6 +5,9 @@ Robots are rows, 0-based: the paper's R_i is row ``i - 1`` and the leader R_n is
 
 from __future__ import annotations
 
+import os
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,3 +72,50 @@ def lemniscate() -> Lemniscate:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+@dataclass(frozen=True)
+class Ran:
+    """What one ``formtrack`` command run in this process did (the fields of
+    ``subprocess.CompletedProcess`` a test reads)."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def _exit_status(code: object) -> int:
+    """The status the interpreter would exit with after ``SystemExit(code)``."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
+
+
+@pytest.fixture
+def formtrack_main(capsys: pytest.CaptureFixture[str]) -> Callable[..., Ran]:
+    """``formtrack ARGS`` through :func:`formtrack.cli.main` in this process, with its output.
+
+    The exit status is the return value of ``main`` or the code of the ``SystemExit`` argparse
+    raises; ``umask`` is set for the command only. Output printed before the call is dropped.
+    Tests whose claim needs a second process, signals, the console script or the interpreter's
+    exit keep a subprocess.
+    """
+    from formtrack.cli import main
+
+    def run(*args: str, umask: int | None = None) -> Ran:
+        capsys.readouterr()
+        old = os.umask(umask) if umask is not None else None
+        try:
+            status = main(list(args))
+        except SystemExit as exc:
+            status = _exit_status(exc.code)
+        finally:
+            if old is not None:
+                os.umask(old)
+        out, err = capsys.readouterr()
+        return Ran(status, out, err)
+
+    return run

@@ -1,16 +1,22 @@
-"""``formtrack analyze`` end to end, :func:`analyze` against simulation, and the prediction table."""
+"""``formtrack analyze`` end to end, :func:`analyze` against simulation, and the prediction table.
+
+``--json`` runs as a real console process; the other command cases call
+:func:`formtrack.cli.main` in this process (``formtrack_main``).
+"""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
+from conftest import Ran
 from formtrack.analysis import analyze, prediction_table, simulated_quantities
 from formtrack.metrics import compute_metrics
 from formtrack.scenario import load_scenario
@@ -65,9 +71,11 @@ def test_analyze_json_end_to_end(scenario_file: Path) -> None:
     assert sim["decay_rate"] == pytest.approx(0.6, rel=1e-3)
 
 
-def test_analyze_human_summary_and_plots(scenario_file: Path, tmp_path: Path) -> None:
+def test_analyze_human_summary_and_plots(
+    scenario_file: Path, tmp_path: Path, formtrack_main: Callable[..., Ran]
+) -> None:
     plots = tmp_path / "plots"
-    proc = _run(str(scenario_file), "--plot", str(plots))
+    proc = formtrack_main("analyze", str(scenario_file), "--plot", str(plots))
     assert proc.returncode == 0, proc.stderr
     assert "hurwitz" in proc.stdout and "max stable dt" in proc.stdout
     assert sorted(p.name for p in plots.iterdir()) == [
@@ -85,10 +93,12 @@ def test_analyze_human_summary_and_plots(scenario_file: Path, tmp_path: Path) ->
          "unknown key 'tua' in control; did you mean 'tau'?"),
     ],
 )  # fmt: skip
-def test_bad_scenario_is_one_line_and_exit_2(tmp_path: Path, text: str, fragment: str) -> None:
+def test_bad_scenario_is_one_line_and_exit_2(
+    tmp_path: Path, text: str, fragment: str, formtrack_main: Callable[..., Ran]
+) -> None:
     f = tmp_path / "bad.yaml"
     f.write_text(text)
-    proc = _run(str(f), "--json")
+    proc = formtrack_main("analyze", str(f), "--json")
     assert proc.returncode == 2
     assert proc.stdout == ""
     lines = proc.stderr.strip().splitlines()

@@ -4,7 +4,11 @@ SIGTERM/SIGINT/SIGHUP remove the staging folder, run folders honour the umask.
 
 Ordering comes from events, never from the clock: a process is known to hold a folder when its
 pid is in the lock file, and to be staging when the staging folder exists; SIGSTOP freezes it
-there while the other process runs.
+there while the other writer runs.
+
+The first writer, every signalled run and the umask runs (the umask is read once per process)
+are real processes; a second writer, ``--force`` and leftovers need no second process and call
+:func:`formtrack.cli.main` here (``formtrack_main``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import Ran
 from formtrack.errors import OutputError
 from formtrack.files import claim_folder, folder_in_use
 from formtrack.files.folders import lock_path
@@ -69,12 +74,6 @@ def _start(*args: str, umask: int | None = None) -> subprocess.Popen[str]:
     )
 
 
-def _run(*args: str, umask: int | None = None) -> subprocess.CompletedProcess[str]:
-    proc = _start(*args, umask=umask)
-    out, err = proc.communicate(timeout=300)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-
-
 def _wait_for(ready: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
     """Poll until ``ready()`` (an event of ``proc``), failing if ``proc`` ends first."""
     deadline = time.monotonic() + 120  # a safety net for a broken build, not a measurement
@@ -116,12 +115,11 @@ SECOND_WRITERS = [
 ]
 
 
-@pytest.mark.parametrize(
-    "second", [s[1] for s in SECOND_WRITERS], ids=[s[0] for s in SECOND_WRITERS]
-)
 def test_a_second_writer_is_refused_naming_the_first(
-    tmp_path: Path, short: Path, second: list[str]
+    tmp_path: Path, short: Path, formtrack_main: Callable[..., Ran]
 ) -> None:
+    # Every kind of second writer meets the same frozen first run: each is refused, and the
+    # first run, woken up after all of them, still finishes with its own result.
     out = tmp_path / "X"
     first = tmp_path / "first.yaml"
     first.write_text(scenario(60, "first"))  # busy for seconds after it takes the lock
@@ -129,12 +127,13 @@ def test_a_second_writer_is_refused_naming_the_first(
     try:
         _wait_for(_holds(out, a), a, "the first run's lock")
         os.kill(a.pid, signal.SIGSTOP)  # frozen while it holds the folder
-        b = _run(*(s.format(short=short, out=out) for s in second))
-        assert b.returncode == 2
-        assert _one_line(b.stderr) == (
-            f"formtrack: error: --out {out}: in use by another formtrack run (pid {a.pid}); "
-            "wait for it to finish or choose another folder\n"
-        )
+        for what, second in SECOND_WRITERS:
+            b = formtrack_main(*(s.format(short=short, out=out) for s in second))
+            assert b.returncode == 2, what
+            assert _one_line(b.stderr) == (
+                f"formtrack: error: --out {out}: in use by another formtrack run (pid {a.pid}); "
+                "wait for it to finish or choose another folder\n"
+            ), what
     finally:
         os.kill(a.pid, signal.SIGCONT)
     assert a.wait(timeout=300) == 0, a.communicate()
@@ -142,14 +141,14 @@ def test_a_second_writer_is_refused_naming_the_first(
     assert not lock_path(out).exists() and not _staging(out)
 
 
-def test_two_live_runs_into_one_folder(tmp_path: Path) -> None:
+def test_two_live_runs_into_one_folder(tmp_path: Path, formtrack_main: Callable[..., Ran]) -> None:
     out = tmp_path / "live"
     args = ("live", "paper-exp1-sampled", "--emulate", "--duration", "2", "--out", str(out))
     a = _start(*args, "--quiet")
     try:
         _wait_for(_holds(out, a), a, "the live run's lock")
         os.kill(a.pid, signal.SIGSTOP)
-        b = _run(*args)
+        b = formtrack_main(*args)
         assert b.returncode == 2
         assert f"in use by another formtrack run (pid {a.pid})" in _one_line(b.stderr)
     finally:
@@ -190,15 +189,21 @@ REPLACEMENTS = [
 
 @pytest.mark.parametrize(("first", "flags", "files"), REPLACEMENTS)
 def test_force_replaces_the_whole_folder(
-    tmp_path: Path, short: Path, first: list[str], flags: list[str], files: list[str]
+    tmp_path: Path,
+    short: Path,
+    first: list[str],
+    flags: list[str],
+    files: list[str],
+    formtrack_main: Callable[..., Ran],
 ) -> None:
     out = tmp_path / "X"
-    assert _run(*(s.format(short=short, out=out) for s in first), "--quiet").returncode == 0
+    first_run = formtrack_main(*(s.format(short=short, out=out) for s in first), "--quiet")
+    assert first_run.returncode == 0, first_run.stderr
     (out / "notes.txt").write_text("a stray file")
-    refused = _run("run", str(short), "--out", str(out), *flags)
+    refused = formtrack_main("run", str(short), "--out", str(out), *flags)
     assert refused.returncode == 2
     assert "folder exists and is not empty; pass --force" in _one_line(refused.stderr)
-    done = _run("run", str(short), "--out", str(out), *flags, "--force", "--quiet")
+    done = formtrack_main("run", str(short), "--out", str(out), *flags, "--force", "--quiet")
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.iterdir()) == files
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
@@ -217,14 +222,17 @@ def test_force_never_replaces_the_current_folder(
     assert (tmp_path / "keep.txt").read_text() == "mine"
 
 
-def test_leftovers_of_a_killed_run_are_removed(tmp_path: Path, short: Path) -> None:
+def test_leftovers_of_a_killed_run_are_removed(
+    tmp_path: Path, short: Path, formtrack_main: Callable[..., Ran]
+) -> None:
     out = tmp_path / "X"
     (tmp_path / ".X.old-thing.staging-deadbeef").mkdir()  # another folder's: kept
     for leftover in (".X.staging-deadbeef", ".X.old-0123abcd"):
         (tmp_path / leftover).mkdir()
         (tmp_path / leftover / "trajectory.csv").write_text("t\n")
     (tmp_path / ".X.lock").write_text("999999\n")  # a stale lock file: nobody holds it
-    assert _run("run", str(short), "--out", str(out), "--no-figures", "--quiet").returncode == 0
+    done = formtrack_main("run", str(short), "--out", str(out), "--no-figures", "--quiet")
+    assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         ".X.old-thing.staging-deadbeef",
         "X",
@@ -238,8 +246,11 @@ def test_leftovers_of_a_killed_run_are_removed(tmp_path: Path, short: Path) -> N
 def test_run_folders_honour_the_umask(
     tmp_path: Path, short: Path, umask: int, folder_mode: int, file_mode: int
 ) -> None:
+    # A real process: formtrack reads the umask once per process (files.atomic._umask).
     out = tmp_path / "X"
-    assert _run("run", str(short), "--out", str(out), "--quiet", umask=umask).returncode == 0
+    proc = _start("run", str(short), "--out", str(out), "--quiet", umask=umask)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
     assert out.stat().st_mode & 0o777 == folder_mode
     assert (out / "figures").stat().st_mode & 0o777 == folder_mode
     for name in ("metrics.json", "trajectory.csv", "scenario.yaml"):

@@ -1,4 +1,8 @@
-"""The command line end to end, in a temporary folder."""
+"""The command line end to end, in a temporary folder.
+
+``formtrack run`` runs once as a real console process (the run folder test); the table-driven
+and bad-input cases call :func:`formtrack.cli.main` in this process (``formtrack_main``).
+"""
 
 from __future__ import annotations
 
@@ -6,12 +10,14 @@ import csv
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
+from conftest import Ran
 from formtrack.cli import main
 from formtrack.scenario import load_scenario
 
@@ -85,14 +91,11 @@ def test_run_writes_the_run_folder(scenario_file: Path, tmp_path: Path) -> None:
     assert yaml.safe_load((out / "scenario.yaml").read_text())["simulation"]["method"] == "auto"
 
 
-def test_default_run_uses_the_section4_example(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "formtrack", "run", "--no-figures"],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=120,
-    )
+def test_default_run_uses_the_section4_example(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, formtrack_main: Callable[..., Ran]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    proc = formtrack_main("run", "--no-figures")
     assert proc.returncode == 0, proc.stderr
     (folder,) = (tmp_path / "runs").iterdir()
     assert folder.name.startswith("paper-fig5a-")
@@ -126,13 +129,13 @@ BAD_SCENARIOS = [
 
 @pytest.mark.parametrize(("old", "new", "message"), BAD_SCENARIOS)
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(
-    tmp_path: Path, old: str, new: str, message: str
+    tmp_path: Path, old: str, new: str, message: str, formtrack_main: Callable[..., Ran]
 ) -> None:
     assert old in SHORT
     f = tmp_path / "bad.yaml"
     f.write_text(SHORT.replace(old, new))
     out = tmp_path / "out"
-    proc = _run("run", str(f), "--out", str(out))
+    proc = formtrack_main("run", str(f), "--out", str(out))
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -142,7 +145,9 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
 
 
-def test_expression_that_is_not_a_formula(tmp_path: Path) -> None:
+def test_expression_that_is_not_a_formula(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, formtrack_main: Callable[..., Ran]
+) -> None:
     f = tmp_path / "bad.yaml"
     f.write_text(
         SHORT.replace(
@@ -150,20 +155,17 @@ def test_expression_that_is_not_a_formula(tmp_path: Path) -> None:
             "path: {type: expression, x: \"__import__('os').system('touch pwned')\", y: t}",
         )
     )
-    proc = subprocess.run(
-        [sys.executable, "-m", "formtrack", "run", str(f)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=60,
-    )
+    monkeypatch.chdir(tmp_path)
+    proc = formtrack_main("run", str(f))
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"formtrack: error: {f}: path.x: not a plain formula")
     assert not (tmp_path / "pwned").exists()
     assert not (tmp_path / "runs").exists()
 
 
-def test_missing_file_unknown_preset_and_bad_option(tmp_path: Path) -> None:
+def test_missing_file_unknown_preset_and_bad_option(
+    tmp_path: Path, formtrack_main: Callable[..., Ran]
+) -> None:
     for args, message in [
         (["run", str(tmp_path / "nope.yaml")], "no scenario file or preset named"),
         (["run", "paper-fig5x"], "did you mean the preset 'paper-fig5b'?"),
@@ -171,7 +173,7 @@ def test_missing_file_unknown_preset_and_bad_option(tmp_path: Path) -> None:
         (["frobnicate"], "invalid choice: 'frobnicate'"),
         (["scenarios", "--show", "paper-fig9"], "no scenario file or preset named 'paper-fig9'"),
     ]:
-        proc = _run(*args)
+        proc = formtrack_main(*args)
         assert proc.returncode == 2, args
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert message in proc.stderr
