@@ -57,6 +57,30 @@ def test_the_shaper_keeps_speed_and_acceleration_within_their_limits(script, h) 
             m, v = m2, v2
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(0.01, 2.0),
+    st.floats(0.01, 5.0),
+    st.floats(0.002, 0.2),
+    st.floats(1e-4, 10.0),
+    st.floats(0, 2 * math.pi),
+)
+def test_a_target_is_reached_at_rest_overshooting_at_most_an_eighth_of_a_h2(
+    vmax, amax, h, d, angle
+) -> None:
+    u = np.array([math.cos(angle), math.sin(angle)])
+    goal = np.array([0.4, -0.3]) + d * u
+    m, v = np.array([0.4, -0.3]), np.zeros(2)
+    cmd = OperatorInput("target", (float(goal[0]), float(goal[1])), 0.0)
+    past = 0.0
+    for _ in range(int(3 * (d / vmax + vmax / amax) / h) + 50):
+        m, v, _ = shape_step(m, v, cmd, h, vmax, amax)
+        past = max(past, float((m - goal) @ u))
+    np.testing.assert_allclose(m, goal, rtol=0, atol=1e-9 * (1 + d))
+    assert np.hypot(*v) < 1e-9
+    assert past <= amax * h * h / 8 * (1 + 1e-6) + 1e-12
+
+
 def test_a_target_is_reached_at_rest_and_a_velocity_at_its_speed() -> None:
     m, v = np.zeros(2), np.zeros(2)
     go = OperatorInput("target", (1.2, -0.5), 0.0)

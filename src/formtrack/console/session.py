@@ -258,6 +258,7 @@ class _Base(Session):
     def hold(self) -> None:
         if isinstance(self.path, OperatorPath):
             self.path.hold()
+            self._event("hold", self._last_t)
 
     def start(self) -> None:
         self._inbox.put(("start", None))
@@ -266,6 +267,8 @@ class _Base(Session):
         self._inbox.put(("pause", None))
 
     def stop(self, reason: str = "operator stop (console)") -> None:
+        if not self.ended:
+            self._event("stop", self._last_t, reason=reason)
         self.stop_request.set(reason)
         self._inbox.put(("stop", reason))
 
@@ -352,7 +355,8 @@ class _Base(Session):
                 self._event("start" if not made and t == 0 else "resume", t)
             elif op == "pause" and self._state == "running":
                 self._state = "paused"
-                self.hold()
+                if isinstance(self.path, OperatorPath):
+                    self.path.hold()
                 self._event("pause", t)
             elif op == "finish":
                 self.end_reason = self.end_reason or "finished by the operator (console)"

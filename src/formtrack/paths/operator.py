@@ -56,14 +56,27 @@ def _clip_norm(v: FloatArray, limit: float) -> FloatArray:
 
 
 def desired_velocity(
-    m: FloatArray, command: OperatorInput, h: float, max_speed: float, max_accel: float
+    m: FloatArray,
+    v: FloatArray,
+    command: OperatorInput,
+    h: float,
+    max_speed: float,
+    max_accel: float,
 ) -> FloatArray:
-    """The velocity the shaper steers towards: the input's, or the fastest that can still
-    brake to rest at the target (``sqrt(2 a d)``) and does not pass it within one period.
+    """The velocity the shaper steers towards at the end of the next period: the input's, or
+    towards the target the fastest speed that can still stop there.
+
+    For a target at distance d, with v_a the velocity's component towards it, the end speed s
+    is the least of ``max_speed``; the braking curve of the shaper's own motion (a stop at
+    ``max_accel`` from s covers s^2 / (2 a) exactly, and this period covers h (v_a + s) / 2,
+    so s^2 + a h s <= 2 a (d - h v_a / 2)); and ``d / h - v_a / 2``, the two-period landing
+    (this period ends there, the next one stops exactly on the target). The reference so
+    lands on the target at rest, overshooting on the way by at most about ``max_accel h^2``
+    where the acceleration limit cuts a turn of the curve.
 
     Parameters
     ----------
-    m : (2,) the reference now (m)
+    m, v : (2,) the reference and its velocity now (m, m/s)
     command : the operator's input
     h : the period to the next sample (s), > 0
     max_speed, max_accel : the limits (m/s, m/s^2)
@@ -75,8 +88,13 @@ def desired_velocity(
         dist = float(np.hypot(d[0], d[1]))
         if dist == 0.0:
             return np.zeros(2)
-        speed = min(max_speed, math.sqrt(2.0 * max_accel * dist), dist / h)
-        return d * (speed / dist)
+        u = d / dist
+        v_a = float(u[0] * v[0] + u[1] * v[1])
+        room = max(dist - 0.5 * h * v_a, 0.0)
+        ah = max_accel * h
+        curve = 0.5 * (math.sqrt(ah * ah + 8.0 * max_accel * room) - ah)
+        speed = max(0.0, min(max_speed, curve, dist / h - 0.5 * v_a))
+        return u * speed
     return np.zeros(2)
 
 
@@ -106,7 +124,7 @@ def shape_step(
     -------
     m_next, v_next, a : (2,) the reference and its velocity at the end, the acceleration
     """
-    target_v = desired_velocity(m, command, h, max_speed, max_accel)
+    target_v = desired_velocity(m, v, command, h, max_speed, max_accel)
     dv = target_v - v
     if float(np.hypot(dv[0], dv[1])) <= max_accel * h:
         v_next = target_v
