@@ -31,6 +31,15 @@ from formtrack.scenario.specs import MAX_SECONDS
 
 #: Exit status of a run ended by SIGINT or SIGTERM.
 INTERRUPTED = 130
+#: The interpreter's thread switch interval while a console runs (s; Python's default is
+#: 0.005): the control loop and the server share the GIL, and a loop thread that wants it back
+#: waits up to this long, which would otherwise add up to 5 ms to a frame's latency.
+SWITCH_INTERVAL_S = 0.0005
+
+
+def prefer_the_loop() -> None:
+    """Make the control loop's thread get the GIL back quickly from the server's."""
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 def default_console_folder(scenario: Scenario, root: Path = Path("runs")) -> Path:
@@ -174,6 +183,7 @@ def run_console(
 
     check_host(host, token is not None)
     scenario = load_scenario(scenario_ref)
+    prefer_the_loop()
     folder = default_console_folder(scenario) if out is None else out
     session: _Base
     if emulate or scenario.live is not None:

@@ -571,6 +571,7 @@ class LiveSession(_Base):
         self.result: LiveResult | None = None
         self._seq = 0
         self._window: deque[float] = deque(maxlen=512)
+        self._timing: tuple[float, float] | None = None
         states = scenario.initial_states()
         m, dm, _ = self.path.jet(0.0)
         z = self.config.model.outputs(states)
@@ -611,7 +612,10 @@ class LiveSession(_Base):
         errors = cfg.formation.errors(z, fr.m)
         e_tilde = self._account(fr.t, float(fleet_norm(errors)))
         self._window.append(fr.latency * 1e3)
-        lat = np.asarray(self._window)
+        if fr.k % 16 == 0 or self._timing is None:  # percentiles now and then: the loop's time
+            lat = np.asarray(self._window)
+            self._timing = (float(np.percentile(lat, 50)), float(np.percentile(lat, 99)))
+        p50, p99 = self._timing
         delta = None
         if cfg.law.approximate:
             deltas = velocity_estimate_errors(cfg.formation, fr.phi, fr.phi_m, fr.dm, cfg.estimated)
@@ -621,9 +625,8 @@ class LiveSession(_Base):
             self._seq, fr.t, self._state, fr.m, fr.dm, self._target(), fr.poses.copy(),
             cfg.formation.desired(z, fr.m), errors, fr.wheels.copy(), fr.saturated.copy(),
             e_tilde, delta,
-            {"frames": fr.frames, "latency_ms_p50": float(np.percentile(lat, 50)),
-             "latency_ms_p99": float(np.percentile(lat, 99)), "deadline_misses": fr.misses,
-             "dropped_frames": fr.dropped},
+            {"frames": fr.frames, "latency_ms_p50": p50, "latency_ms_p99": p99,
+             "deadline_misses": fr.misses, "dropped_frames": fr.dropped},
             self._events[-1] if self._events else None,
         )  # fmt: skip
 
