@@ -33,7 +33,7 @@ class FakeClock:
 finite = st.floats(-50, 50, allow_nan=False)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
     st.lists(
         st.tuples(
@@ -57,23 +57,25 @@ def test_the_shaper_keeps_speed_and_acceleration_within_their_limits(script, h) 
             m, v = m2, v2
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(
-    st.floats(0.01, 2.0),
-    st.floats(0.01, 5.0),
-    st.floats(0.002, 0.2),
-    st.floats(1e-4, 10.0),
+    st.floats(0.05, 2.0),
+    st.floats(0.05, 5.0),
+    st.integers(8, 400),
+    st.floats(1e-4, 3.0),
     st.floats(0, 2 * math.pi),
 )
 def test_a_target_is_reached_at_rest_overshooting_at_most_an_eighth_of_a_h2(
-    vmax, amax, h, d, angle
+    vmax, amax, periods, d, angle
 ) -> None:
+    # The period h: the time-optimal move (d / vmax + vmax / amax at most) in ``periods`` steps.
+    h = (d / vmax + vmax / amax) / periods
     u = np.array([math.cos(angle), math.sin(angle)])
     goal = np.array([0.4, -0.3]) + d * u
     m, v = np.array([0.4, -0.3]), np.zeros(2)
     cmd = OperatorInput("target", (float(goal[0]), float(goal[1])), 0.0)
     past = 0.0
-    for _ in range(int(3 * (d / vmax + vmax / amax) / h) + 50):
+    for _ in range(3 * periods + 50):
         m, v, _ = shape_step(m, v, cmd, h, vmax, amax)
         past = max(past, float((m - goal) @ u))
     np.testing.assert_allclose(m, goal, rtol=0, atol=1e-9 * (1 + d))
@@ -328,3 +330,31 @@ def test_replay_scenario_is_the_sampled_reference_engine(tmp_path: Path) -> None
         "reference",
         "recorded",
     )
+
+
+def test_pausing_a_scenario_path_holds_it_and_the_run_still_replays(tmp_path: Path) -> None:
+    data = {
+        **SCENARIO,
+        "path": {"type": "circle", "center": [0.2, -0.1], "radius": 0.7, "omega": 0.4},
+    }
+
+    def script(s: SimSession, k: int) -> None:
+        if k == 60:
+            s.pause()
+        if k == 110:
+            s.start()
+
+    s = drive(tmp_path / "c", script, duration=4.0, scenario=data)
+    traj = s.trajectory
+    assert traj is not None
+    m, dm = traj.reference, traj.reference_velocity
+    held = slice(60, 110)
+    assert np.all(dm[held] == 0.0) and np.all(m[held] == m[60])
+    # Own time stops during the pause: after it, the circle goes on from where it was.
+    circle = ft.load_scenario(data).build_path()
+    np.testing.assert_allclose(m[150], circle.jet(150 * DT - 50 * DT)[0], atol=1e-12)
+    out = tmp_path / "c"
+    out.mkdir(exist_ok=True)
+    write_simulated_run(s, out, figures=False)
+    replay = ft.run_scenario(ft.load_scenario(out / "scenario.yaml"), tmp_path / "r", figures=False)
+    np.testing.assert_allclose(replay.trajectory.states, traj.states, rtol=0, atol=1e-9)

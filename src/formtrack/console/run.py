@@ -24,8 +24,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from formtrack._types import Trajectory
 from formtrack.console.session import LiveSession, SimSession, _Base
 from formtrack.files import atomic_write_text, claim_folder, hold_folder
+from formtrack.paths.operator import OperatorPath, Pausable, Recorded
 from formtrack.scenario import Scenario, load_scenario
 from formtrack.scenario.specs import MAX_SECONDS
 
@@ -48,10 +50,29 @@ def default_console_folder(scenario: Scenario, root: Path = Path("runs")) -> Pat
     return root / f"console-{scenario.name or 'run'}-{stamp}"
 
 
-def replay_scenario(session: _Base, t_final: float) -> Scenario:
-    """The scenario that replays ``session``'s run offline: its path as recorded, the
-    sampled engine's reference implementation, every sample in the output."""
-    s = session.original.with_path(session.path, t_final=t_final)
+def replayed_path(session: _Base, traj: Trajectory | None) -> OperatorPath | Recorded | None:
+    """The m(t) a run used, for its ``scenario.yaml``: an operator's path as recorded; a
+    scenario path that was paused as its samples (cubic Hermite through m and dm/dt at every
+    sample: exact where the sampled engine reads it); None when the scenario's own path is
+    the one used."""
+    path = session.path
+    if isinstance(path, OperatorPath):
+        return path
+    if isinstance(path, Pausable) and path.paused_ever and traj is not None:
+        return Recorded(traj.t, traj.reference, traj.reference_velocity)
+    return None
+
+
+def replay_scenario(session: _Base, t_final: float, traj: Trajectory | None = None) -> Scenario:
+    """The scenario that replays ``session``'s run offline: the m(t) it used
+    (:func:`replayed_path`), the sampled engine's reference implementation, every sample in
+    the output."""
+    path = replayed_path(session, traj)
+    if path is None:
+        sim0 = session.original.simulation.model_copy(update={"t_final": t_final})
+        s = session.original.model_copy(update={"simulation": sim0})
+    else:
+        s = session.original.with_path(path, t_final=t_final)
     sim = s.simulation.model_copy(
         update={"mode": "sampled", "engine": "reference", "output_dt": None}
     )
@@ -90,7 +111,9 @@ def write_simulated_run(session: SimSession, folder: Path, figures: bool = True)
         "console": _console_facts(session),
     }
     write_json(info, folder / METRICS_FILE)
-    scenario = replay_scenario(session, t_final) if t_final is not None else session.original
+    scenario = (
+        replay_scenario(session, t_final, traj) if t_final is not None else session.original
+    )
     atomic_write_text(folder / SCENARIO_FILE, scenario.to_yaml())
     write_events(session.events_since(0), folder / "events.jsonl")
     if figures and traj is not None and traj.t.shape[0] > 1:
@@ -246,8 +269,9 @@ def _write_live(session: LiveSession) -> None:
     )
     write_live_run(result)
     traj = result.trajectory
-    if traj is not None and traj.t.shape[0] > 1:
-        recorded = session.original.with_path(session.path, t_final=float(traj.t[-1]))
+    path = replayed_path(session, traj)
+    if traj is not None and traj.t.shape[0] > 1 and path is not None:
+        recorded = session.original.with_path(path, t_final=float(traj.t[-1]))
         atomic_write_text(session.folder / "scenario.yaml", recorded.to_yaml())
 
 

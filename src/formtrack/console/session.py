@@ -30,7 +30,7 @@ from formtrack.estimators import velocity_estimate_errors
 from formtrack.geometry import fleet_norm
 from formtrack.models import UnicycleModel
 from formtrack.paths import Path
-from formtrack.paths.operator import OperatorPath
+from formtrack.paths.operator import OperatorPath, Pausable
 from formtrack.runtime.controller import ControllerConfig as RtControllerConfig
 from formtrack.runtime.loop import LiveFrame, LiveResult, LoopSettings, run_live
 from formtrack.runtime.process import StopRequest
@@ -207,7 +207,9 @@ class _Base(Session):
         self.report_folder = folder
         self.duration = duration
         self.mode = mode
-        self.path: Path = scenario.build_path()
+        path = scenario.build_path()
+        # An operator path holds by itself; any other is wrapped so that pause can hold it.
+        self.path: Path = path if isinstance(path, OperatorPath) else Pausable(path)
         self.stop_request = StopRequest()
         self._pending = scenario  # the scenario once every accepted change is applied
         self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -352,11 +354,15 @@ class _Base(Session):
                 return changed, made
             if op == "start" and self._state in ("ready", "paused"):
                 self._state = "running"
+                if isinstance(self.path, Pausable):
+                    self.path.resume()
                 self._event("start" if not made and t == 0 else "resume", t)
             elif op == "pause" and self._state == "running":
                 self._state = "paused"
                 if isinstance(self.path, OperatorPath):
                     self.path.hold()
+                elif isinstance(self.path, Pausable):
+                    self.path.suspend()
                 self._event("pause", t)
             elif op == "finish":
                 self.end_reason = self.end_reason or "finished by the operator (console)"

@@ -310,3 +310,60 @@ class OperatorPath(Path):
         """Every sample so far as a :class:`Recorded` path (cubic Hermite: exact)."""
         times, points, vel, _ = self._record()
         return Recorded(times.copy(), points.copy(), vel.copy())
+
+
+class Pausable(Path):
+    """A path known in advance that an operator can pause: while paused the reference holds
+    still where it was (dm/dt = 0), and on resuming it goes on from there (its own time runs
+    only while not paused). The pauses are kept, so :meth:`jet` gives the m(t) that was used.
+
+    :meth:`suspend` and :meth:`resume` may come from any thread; they take effect at the next
+    :meth:`advance` (a sample's time).
+
+    Parameters
+    ----------
+    path : the scenario's path
+    """
+
+    online = True
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._want = False
+        self._pauses: list[list[float]] = []  # [start, end] run times; end inf while paused
+
+    def suspend(self) -> None:
+        """Hold the reference from the next sample on."""
+        self._want = True
+
+    def resume(self) -> None:
+        """Let the reference go on from the next sample on."""
+        self._want = False
+
+    @property
+    def paused_ever(self) -> bool:
+        """True once a pause has taken effect."""
+        return bool(self._pauses)
+
+    def advance(self, t: float) -> None:
+        open_ = bool(self._pauses) and math.isinf(self._pauses[-1][1])
+        if self._want and not open_:
+            self._pauses.append([float(t), math.inf])
+        elif not self._want and open_:
+            self._pauses[-1][1] = float(t)
+
+    def _own_time(self, t: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        """The path's own time at run times ``t`` and where the reference was held."""
+        own = t.copy()
+        held = np.zeros(t.shape, dtype=bool)
+        for start, end in self._pauses:  # own time = run time less the time spent paused
+            held |= (t >= start) & (t < end)
+            own = own - np.clip(t - start, 0.0, end - start)
+        return own, held
+
+    def jet(self, t: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        tt = np.asarray(t, dtype=np.float64)
+        own, held = self._own_time(tt)
+        m, dm, ddm = self.path.jet(own)
+        still = held[..., None]
+        return m, np.where(still, 0.0, dm), np.where(still, 0.0, ddm)
