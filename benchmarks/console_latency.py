@@ -118,8 +118,12 @@ def input_to_command(seconds: float) -> dict[str, Any]:
         if key in used:
             lat.append((used[key] - event_ms / 1e3) * 1e3)
     a = np.array(lat)
+    page = np.array([send - event for msg, event, send in log if msg.get("op") == "target"])
     return {
         "inputs": len(log), "matched": int(a.size), "period_ms": 5.0,
+        "page_event_to_send_ms": {
+            "p50": float(np.percentile(page, 50)), "p99": float(np.percentile(page, 99)),
+        },
         "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
         "max_ms": float(a.max()),
     }  # fmt: skip
@@ -129,31 +133,21 @@ def _run(cmd: list[str], cwd: str) -> None:
     subprocess.run(cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL)
 
 
-def live_overhead(seconds: float) -> dict[str, Any]:
-    """The live loop's latency without and with the console (page open and driving)."""
+def live_overhead(seconds: float, priority: int | None = None) -> dict[str, Any]:
+    """The live loop's latency without and with the console (page open and driving), at the
+    loop's ordinary or real-time ``priority`` (``--priority``) in both."""
     from playwright.sync_api import sync_playwright
 
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         fm = [sys.executable, "-m", "formtrack"]
-        _run(
-            [
-                *fm,
-                "live",
-                "operator-exp1",
-                "--emulate",
-                "--duration",
-                str(seconds),
-                "--out",
-                "plain",
-                "--quiet",
-            ],
-            tmp,
-        )
+        rt = [] if priority is None else ["--priority", str(priority)]
+        plain = ["live", "operator-exp1", "--emulate", "--duration", str(seconds), "--out", "plain"]
+        _run([*fm, *plain, *rt, "--quiet"], tmp)
         out["live"] = json.loads((Path(tmp) / "plain" / "metrics.json").read_text())["timing"]
         proc = subprocess.Popen(
             [*fm, "console", "operator-exp1", "--emulate", "--port", "0", "--out", "console",
-             "--duration", str(seconds)],
+             "--duration", str(seconds), *rt],
             cwd=tmp, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
         assert proc.stdout is not None
@@ -175,7 +169,7 @@ def live_overhead(seconds: float) -> dict[str, Any]:
                 k += 1
             browser.close()
         out["console"] = json.loads((Path(tmp) / "console" / "metrics.json").read_text())["timing"]
-    keep = ("frames", "latency_ms_p50", "latency_ms_p99", "deadline_misses")
+    keep = ("frames", "latency_ms_p50", "latency_ms_p99", "deadline_misses", "stop_reason")
     return {k: {f: v.get(f) for f in keep} for k, v in out.items()}
 
 
@@ -189,6 +183,7 @@ def main() -> None:
         "load_average": os.getloadavg(),
         "input_to_command": input_to_command(args.seconds),
         "live_loop": live_overhead(args.seconds),
+        "live_loop_realtime": live_overhead(args.seconds, priority=50),
     }
     print(json.dumps(result, indent=2))
     if not args.no_write:

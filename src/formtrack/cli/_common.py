@@ -112,3 +112,14 @@ def _os_line(exc: OSError) -> str:
     reason = one_line(exc.strerror or str(exc) or exc.__class__.__name__).lower()
     names = [one_line(str(f)) for f in (exc.filename, exc.filename2) if f is not None]
     return f"{' -> '.join(names)}: {reason}" if names else reason
+
+
+def priority_level(text: str) -> int:
+    """``--priority N``: a SCHED_FIFO priority, 1-99."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 1-99 (SCHED_FIFO priorities), got {value}")
+    return value

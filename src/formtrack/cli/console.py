@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from formtrack.cli._common import positive
+from formtrack.cli._common import positive, priority_level
 
 
 def _port(text: str) -> int:
@@ -36,6 +36,7 @@ def _cmd_console(args: argparse.Namespace) -> int:
         speed=args.speed,
         token=args.token,
         open_browser=args.open,
+        priority=args.priority,
     )
 
 
@@ -68,4 +69,12 @@ def add_console_parser(sub: Any) -> None:
     )
     c.add_argument("--token", default=None, help="access token (default: random, in the URL)")
     c.add_argument("--open", action="store_true", help="open the console in a browser")
+    c.add_argument(
+        "--priority",
+        type=priority_level,
+        default=None,
+        metavar="N",
+        help="emulated or real robots: run the loop at real-time priority N, 1-99 (Linux "
+        "SCHED_FIFO; needs root or an rtprio limit)",
+    )
     c.set_defaults(func=_cmd_console)

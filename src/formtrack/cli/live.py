@@ -14,7 +14,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from formtrack.cli._common import Parser, positive, run_command
+from formtrack.cli._common import Parser, positive, priority_level, run_command
 from formtrack.errors import FormtrackError
 from formtrack.workflows.live import write_live_run
 
@@ -27,16 +27,6 @@ def _point(text: str) -> tuple[float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be X,Y in metres, got {text!r}") from None
     return x, y
-
-
-def _priority(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 1 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"must be 1-99 (SCHED_FIFO priorities), got {value}")
-    return value
 
 
 def _new_folder(out: Path | None, name: str) -> Path:
@@ -340,7 +330,7 @@ def add_live_parsers(sub: Any) -> None:
     lv.add_argument("--force", action="store_true", help="start despite pre-flight issues")
     lv.add_argument(
         "--priority",
-        type=_priority,
+        type=priority_level,
         default=None,
         metavar="N",
         help="run the loop at real-time priority N, 1-99 (Linux SCHED_FIFO; needs root or "

@@ -173,6 +173,7 @@ def run_console(
     speed: float = 1.0,
     token: str | None = None,
     open_browser: bool = False,
+    priority: int | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
     """Serve the console for ``scenario_ref`` until the run ends; return the exit status.
@@ -187,6 +188,9 @@ def run_console(
     speed : simulated robots only: simulated seconds per second
     token : the access token (default a random one, printed in the URL)
     open_browser : open the console in the default browser
+    priority : emulated and real robots: run the live loop's thread at this real-time
+        (``SCHED_FIFO``) priority, 1-99, as ``formtrack live --priority`` (the page and the
+        server then never delay a frame)
     say : where the one-line URL (and the summary) go
 
     Returns
@@ -210,7 +214,7 @@ def run_console(
     folder = default_console_folder(scenario) if out is None else out
     session: _Base
     if emulate or scenario.live is not None:
-        live = _live_session(scenario, folder, emulate, duration)
+        live = _live_session(scenario, folder, emulate, duration, priority)
         session = live
         try:
             with stop_on_signals(live.stop_request):
@@ -234,7 +238,7 @@ def run_console(
 
 
 def _live_session(
-    scenario: Scenario, folder: Path, emulate: bool, duration: float | None
+    scenario: Scenario, folder: Path, emulate: bool, duration: float | None, priority: int | None
 ) -> LiveSession:
     from formtrack.runtime.rig import emulated_rig, hardware_rig, loop_settings
     from formtrack.workflows.preflight import preflight
@@ -249,6 +253,7 @@ def _live_session(
     )
     atomic_write_text(folder / "scenario.yaml", scenario.to_yaml())
     settings = loop_settings(scenario, duration if duration is not None else MAX_SECONDS)
+    settings = dataclasses.replace(settings, priority=priority)
     rig = (
         emulated_rig(scenario, folder, extent=report.extent) if emulate else hardware_rig(scenario)
     )

@@ -2,7 +2,8 @@
 // status line, and the requestAnimationFrame loop that draws the arena and the plots.
 //
 // For tests and benchmarks the page exposes `window.formtrackConsole` (read-only use):
-//   frames          number of arena frames drawn (one per requestAnimationFrame with the page visible)
+//   frames          number of arena frames drawn (at a requestAnimationFrame after a change: a new
+//                   state, the info, the end, a resize; at least every 250 ms)
 //   fps             frames drawn per second, measured over the last ~0.5 s
 //   drawMs          time (ms) one frame's drawing takes (arena and plots), a running mean
 //   states          number of state messages decoded
@@ -52,6 +53,12 @@ window.formtrackConsole = api;
 
 let ws = null;
 let state = null; // the last decoded state
+// Drawing is the page's largest cost (headless Chromium rasterises the canvas in software, on
+// the cores the control loop also needs): a frame is drawn when something changed (a state,
+// the run's info or end, a resize), and at least every REDRAW_MS, not at every display frame.
+let dirty = true;
+const REDRAW_MS = 250;
+let lastDraw = -Infinity;
 let reconnectMs = 500;
 let rtt = null;
 
@@ -120,6 +127,7 @@ function onHello(msg) {
   const info = msg.info || {};
   api.info = info;
   arena.setInfo(info); plots.setInfo(info);
+  dirty = true;
   document.body.classList.toggle("not-drivable", !info.drivable);
   $("hint").textContent = info.drivable
     ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
@@ -133,6 +141,7 @@ function onState(st) {
   if (!st) return;
   state = st; api.states++; api.lastState = st.header;
   arena.push(st); plots.push(st);
+  dirty = true;
   if (st.header.event) api.lastEvent = st.header.event;
 }
 
@@ -146,6 +155,7 @@ function onEvent(ev) {
 
 function onEnd(msg) {
   api.ended = msg;
+  dirty = true;
   const banner = $("end-banner");
   banner.hidden = false;
   banner.classList.toggle("stopped", msg.state === "stopped");
@@ -265,7 +275,10 @@ canvas.addEventListener("pointerdown", (e) => {
   queueTarget(e);
   e.preventDefault();
 });
-canvas.addEventListener("pointermove", (e) => { if (dragging) queueTarget(e); });
+// pointerrawupdate (Chromium, secure contexts such as localhost) is delivered as the input
+// arrives, not aligned to the next animation frame as pointermove is: up to a frame sooner.
+const MOVE = "onpointerrawupdate" in window ? "pointerrawupdate" : "pointermove";
+canvas.addEventListener(MOVE, (e) => { if (dragging) queueTarget(e); });
 const endDrag = (e) => {
   if (!dragging) return;
   dragging = false;
@@ -378,26 +391,31 @@ function updateStatus() {
   $("st-event").textContent = formatEvent(api.lastEvent);
 }
 
-let fpsT0 = performance.now(), fpsFrames = 0, lastStatus = -Infinity;
+let fpsT0 = performance.now(), fpsFrames = 0, lastStatus = -Infinity, rafs = 0, fpsRafs = 0;
 
 function frame(now) {
   if (performance.now() - lastTargetSent >= targetSpacing()) flushTarget();
   pollGamepad(now);
-  const t0 = performance.now();
-  arena.draw();
-  plots.draw(now, state);
-  api.drawMs = 0.9 * api.drawMs + 0.1 * (performance.now() - t0);
-  api.frames++;
+  if (dirty || now - lastDraw >= REDRAW_MS) {
+    dirty = false; lastDraw = now;
+    const t0 = performance.now();
+    arena.draw();
+    plots.draw(now, state);
+    api.drawMs = 0.9 * api.drawMs + 0.1 * (performance.now() - t0);
+    api.frames++;
+  }
+  rafs++;
   if (now - fpsT0 >= 500) {
     api.fps = ((api.frames - fpsFrames) * 1000) / (now - fpsT0);
-    fpsT0 = now; fpsFrames = api.frames;
-    if (api.fps > 20) displayInterval = 1000 / Math.min(120, api.fps);
+    const refresh = ((rafs - fpsRafs) * 1000) / (now - fpsT0); // the display's rate
+    fpsT0 = now; fpsFrames = api.frames; fpsRafs = rafs;
+    if (refresh > 20) displayInterval = 1000 / Math.min(120, refresh);
   }
   if (now - lastStatus >= STATUS_MS) { lastStatus = now; updateStatus(); }
   requestAnimationFrame(frame);
 }
 
-window.addEventListener("resize", () => plots.resize());
+window.addEventListener("resize", () => { plots.resize(); dirty = true; });
 setInterval(() => { if (api.connected) send({ op: "ping", id: performance.now() }); }, 2000);
 updateEnabled();
 connect();
