@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack.cli._common import positive, priority_level
+from formtrack.console import DEFAULT_HOST, DEFAULT_PORT
 
 
 def _port(text: str) -> int:
@@ -52,8 +53,15 @@ def add_console_parser(sub: Any) -> None:
         action="store_true",
         help="emulated Creates and the synthetic camera (the live loop, no hardware)",
     )
-    c.add_argument("--host", default="127.0.0.1", help="address to listen on (default loopback)")
-    c.add_argument("--port", type=_port, default=8765, help="port (default 8765; 0: any free)")
+    c.add_argument(
+        "--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST})"
+    )
+    c.add_argument(
+        "--port",
+        type=_port,
+        default=DEFAULT_PORT,
+        help=f"port (default {DEFAULT_PORT}; 0: any free)",
+    )
     c.add_argument("--out", type=Path, default=None, help="run folder (default runs/console-...)")
     c.add_argument(
         "--duration",

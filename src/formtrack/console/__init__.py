@@ -12,3 +12,7 @@ online and watches every run live (``formtrack console``).
 
 The protocol and the security model are documented in ``docs/console.md``.
 """
+
+#: Where ``formtrack console`` listens unless told otherwise (loopback: this machine only).
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765

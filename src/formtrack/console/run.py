@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack._types import Trajectory
+from formtrack.console import DEFAULT_HOST, DEFAULT_PORT
 from formtrack.console.session import LiveSession, SimSession, _Base
 from formtrack.files import atomic_write_text, claim_folder, hold_folder
 from formtrack.paths.operator import OperatorPath, Pausable, Recorded
@@ -111,9 +112,7 @@ def write_simulated_run(session: SimSession, folder: Path, figures: bool = True)
         "console": _console_facts(session),
     }
     write_json(info, folder / METRICS_FILE)
-    scenario = (
-        replay_scenario(session, t_final, traj) if t_final is not None else session.original
-    )
+    scenario = replay_scenario(session, t_final, traj) if t_final is not None else session.original
     atomic_write_text(folder / SCENARIO_FILE, scenario.to_yaml())
     write_events(session.events_since(0), folder / "events.jsonl")
     if figures and traj is not None and traj.t.shape[0] > 1:
@@ -166,8 +165,8 @@ def run_console(
     scenario_ref: str | Path,
     *,
     emulate: bool = False,
-    host: str = "127.0.0.1",
-    port: int = 8765,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
     out: Path | None = None,
     duration: float | None = None,
     speed: float = 1.0,

@@ -36,6 +36,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from starlette.websockets import WebSocket
 
+from formtrack.console import DEFAULT_HOST
 from formtrack.console.hub import Hub
 from formtrack.console.protocol import jsonable
 from formtrack.console.session import Session
@@ -348,7 +349,7 @@ class ConsoleServer:
     def __init__(
         self,
         session: Session,
-        host: str = "127.0.0.1",
+        host: str = DEFAULT_HOST,
         port: int = 0,
         token: str | None = None,
         *,
@@ -443,7 +444,7 @@ class ConsoleServer:
 
 def serve(
     session: Session,
-    host: str = "127.0.0.1",
+    host: str = DEFAULT_HOST,
     port: int = 0,
     token: str | None = None,
     *,
