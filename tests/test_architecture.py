@@ -173,6 +173,16 @@ def test_hardware_libraries_only_in_runtime(path: Path) -> None:
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
+def test_web_libraries_only_in_console(path: Path) -> None:
+    if _top(path) == "console":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] not in ("starlette", "uvicorn", "websockets"), (
+            f"{path.relative_to(SRC)} imports {name}"
+        )
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
 def test_zenoh_only_in_agents(path: Path) -> None:
     if _top(path) == "agents":
         return

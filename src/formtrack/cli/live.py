@@ -14,9 +14,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from formtrack.cli._common import Parser, positive, run_command
+from formtrack.cli._common import Parser, positive, priority_level, run_command
 from formtrack.cli.agents import add_decentralised_options, refuse_decentralised_options
 from formtrack.errors import FormtrackError
+from formtrack.workflows.live import write_live_run
+
+__all__ = ["add_live_parsers", "main", "write_live_run"]
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -25,16 +28,6 @@ def _point(text: str) -> tuple[float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be X,Y in metres, got {text!r}") from None
     return x, y
-
-
-def _priority(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 1 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"must be 1-99 (SCHED_FIFO priorities), got {value}")
-    return value
 
 
 def _new_folder(out: Path | None, name: str) -> Path:
@@ -47,43 +40,6 @@ def _new_folder(out: Path | None, name: str) -> Path:
         out = Path("runs") / f"live-{name}-{stamp}"
     hold_folder(out, refusal="exists and is not an empty folder; a live log is never overwritten")
     return out
-
-
-def write_live_run(result: Any) -> dict[str, Any]:
-    """Write a live run's ``trajectory.csv`` and ``metrics.json`` (the simulator's format plus
-    ``timing`` and ``stop_reason``) into its folder; return the metrics.
-
-    Each file is written to a temporary name and renamed into place (a full disk leaves no
-    partial file; :class:`~formtrack.errors.OutputError` names it).
-
-    Parameters
-    ----------
-    result : a :class:`formtrack.runtime.loop.LiveResult`
-    """
-    from formtrack.metrics import compute_metrics
-    from formtrack.workflows.records import (
-        METRICS_FILE,
-        TRAJECTORY_FILE,
-        write_json,
-        write_trajectory_csv,
-    )
-
-    traj = result.trajectory
-    metrics: dict[str, Any] = {}
-    if traj is not None and traj.t.shape[0] > 1:
-        metrics = compute_metrics(traj).to_dict()
-        metrics["dropped_frames"] = result.timing["dropped_frames"]
-    if traj is not None:
-        write_trajectory_csv(traj, result.folder / TRAJECTORY_FILE)  # atomic
-    metrics |= {
-        **result.metadata,
-        "law": None if traj is None else traj.metadata.get("law"),
-        "engine": "live",
-        "stop_reason": result.stop_reason,
-        "timing": result.timing,
-    }
-    write_json(metrics, result.folder / METRICS_FILE)  # atomic
-    return metrics
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
@@ -380,7 +336,7 @@ def add_live_parsers(sub: Any) -> None:
     lv.add_argument("--force", action="store_true", help="start despite pre-flight issues")
     lv.add_argument(
         "--priority",
-        type=_priority,
+        type=priority_level,
         default=None,
         metavar="N",
         help="run the loop at real-time priority N, 1-99 (Linux SCHED_FIFO; needs root or "
