@@ -16,14 +16,16 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicHermiteSpline
 
 from formtrack._types import FloatArray
 from formtrack.paths.base import Path
+
+if TYPE_CHECKING:  # scipy.interpolate takes 0.6 s to import: only a Recorded path needs it
+    from scipy.interpolate import CubicHermiteSpline
 
 #: Seconds a velocity input stays in force without a new one (the dead man).
 DEADMAN_S = 0.5
@@ -166,6 +168,8 @@ class Recorded(Path):
             vel = np.asarray(self.velocities, dtype=np.float64).reshape(-1, 2)
             object.__setattr__(self, "velocities", vel)
             if times.shape[0] > 1:
+                from scipy.interpolate import CubicHermiteSpline
+
                 spline = CubicHermiteSpline(times, points, vel, axis=0)
                 object.__setattr__(self, "_spline", spline)
 

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicSpline
 
 from formtrack._types import FloatArray
 from formtrack.paths.base import Path
+
+if TYPE_CHECKING:  # scipy.interpolate takes 0.6 s to import: only a Waypoints path needs it
+    from scipy.interpolate import CubicSpline
 
 SplineEnds = Literal["natural", "clamped", "periodic"]
 
@@ -40,6 +42,8 @@ class Waypoints(Path):
     def __post_init__(self) -> None:
         times = np.asarray(self.times, dtype=np.float64)
         points = np.asarray(self.points, dtype=np.float64)
+        from scipy.interpolate import CubicSpline
+
         bc = "clamped" if self.ends == "clamped" else self.ends
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "points", points)
