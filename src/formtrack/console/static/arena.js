@@ -113,6 +113,28 @@ export class Arena {
     }
     const m = state.header.m;
     if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); }
+    if (!Array.isArray(this.info.arena)) this.growView(state);
+  }
+
+  /** Without an arena the operator may drive anywhere: widen the view (never narrow it) to
+   *  keep the robots, m and the target on the canvas. */
+  growView(state) {
+    const v = this.view, d = state.data, h = state.header;
+    let x0 = v[0], y0 = v[1], x1 = v[2], y1 = v[3];
+    const grow = (x, y) => {
+      if (!Number.isFinite(x) || !Number.isFinite(y)) return;
+      x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+    };
+    for (let i = 0; i < state.n; i++) grow(d[i * FIELDS + X], d[i * FIELDS + Y]);
+    if (h.m) grow(h.m[0], h.m[1]);
+    if (h.target) grow(h.target[0], h.target[1]);
+    if (x0 === v[0] && y0 === v[1] && x1 === v[2] && y1 === v[3]) return;
+    const pad = 0.25 * Math.max(x1 - x0, y1 - y0);
+    this.view = [
+      x0 < v[0] ? x0 - pad : v[0], y0 < v[1] ? y0 - pad : v[1],
+      x1 > v[2] ? x1 + pad : v[2], y1 > v[3] ? y1 + pad : v[3],
+    ];
+    this.gridStale = true;
   }
 
   offset() { return this.info && this.info.model === "unicycle" ? +this.info.offset_distance || 0 : 0; }
@@ -174,6 +196,7 @@ export class Arena {
     const [wx0, wy1] = this.toWorld(0, 0), [wx1, wy0] = this.toWorld(this.cssW, this.cssH);
     const step = niceStep(Math.max(wx1 - wx0, wy1 - wy0) * 0.6);
     const digits = Math.max(0, -Math.floor(Math.log10(step)));
+    const label = (u) => (Math.abs(u) < step * 1e-6 ? 0 : u).toFixed(digits); // no "-0.0"
     c.strokeStyle = COLORS.grid; c.lineWidth = 1; c.beginPath();
     for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
       const px = Math.round(this.toScreen(x, 0)[0]) + 0.5; c.moveTo(px, 0); c.lineTo(px, this.cssH);
@@ -185,11 +208,11 @@ export class Arena {
     c.fillStyle = COLORS.gridLabel; c.font = "11px system-ui, sans-serif"; c.textBaseline = "top";
     for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
       const px = this.toScreen(x, 0)[0];
-      if (px > 44) c.fillText(`${x.toFixed(digits)} m`, px + 3, this.cssH - 14); // clear of y labels
+      if (px > 44) c.fillText(`${label(x)} m`, px + 3, this.cssH - 14); // clear of y labels
     }
     for (let y = Math.ceil(wy0 / step) * step; y <= wy1; y += step) {
       const py = this.toScreen(0, y)[1];
-      if (py < this.cssH - 30) c.fillText(`${y.toFixed(digits)} m`, 3, py + 2); // clear of x labels
+      if (py < this.cssH - 30) c.fillText(`${label(y)} m`, 3, py + 2); // clear of x labels
     }
     const arena = this.info && this.info.arena;
     if (Array.isArray(arena) && arena.length >= 3) {
