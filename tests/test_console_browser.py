@@ -47,11 +47,14 @@ def browser() -> Iterator[Browser]:
 def open_console(
     browser: Browser, console_factory: Callable[..., Served]
 ) -> Iterator[Callable[..., tuple[Served, Page]]]:
-    """``open(n=3, model="unicycle") -> (served, page)``: a ticking FakeSession served, and a
-    page (its own browser context) loaded with the token and holding its first state."""
+    """``open(n=3, model="unicycle", served=None, init=None) -> (served, page)``: a ticking
+    FakeSession served (or ``served``), and a page (its own browser context; ``init`` a script
+    run before the page's) loaded with the token and holding its first state."""
     contexts: list[Any] = []
 
-    def open_(n: int = 3, model: str = "unicycle", served: Served | None = None) -> tuple[Served, Page]:
+    def open_(
+        n: int = 3, model: str = "unicycle", served: Served | None = None, init: str | None = None
+    ) -> tuple[Served, Page]:
         if served is None:
             session = FakeSession(n, dt=TICK_S, model=model)
             session.tick_every(TICK_S)
@@ -59,6 +62,8 @@ def open_console(
         context = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
         contexts.append(context)
         page = context.new_page()
+        if init is not None:
+            page.add_init_script(init)
         errors: list[str] = []
         page.on("pageerror", lambda exc: errors.append(str(exc)))
         response = page.goto(served.url)
@@ -137,6 +142,11 @@ def test_the_page_decodes_the_servers_binary_frames(open_console) -> None:
         np.testing.assert_array_equal(np.array(got["data"]).reshape(5, 9), rows.astype(np.float32))
         assert got["sat"] == [int(s) for s in frame.saturated]
         assert got["header"]["seq"] == frame.seq and got["header"]["event"]["text"] == "x" * k
+    bad = page.evaluate(
+        "() => { try { window.formtrackConsole.decode(new Uint8Array([70, 84, 83, 50, 0, 0, 0, 0]).buffer);"
+        " return null; } catch (e) { return e.message; } }"
+    )
+    assert bad == "state frame: does not start with FTS1"
 
 
 def test_the_canvas_shows_the_robots_where_they_are(open_console) -> None:
@@ -238,6 +248,30 @@ def test_held_arrow_keys_drive_at_max_speed_and_release_holds(open_console) -> N
     assert count(left) + count(diagonal) == len(velocities)
     names = session.call_names()
     assert "hold" not in names[names.index("velocity") : -1]
+
+
+# A gamepad the test moves: the Gamepad API's navigator.getGamepads() returns it.
+FAKE_PAD = """
+window.__pad = {id: "test pad", index: 0, connected: true, axes: [0, 0, 0, 0], buttons: [], timestamp: 0};
+Object.defineProperty(navigator, "getGamepads", {value: () => [window.__pad]});
+"""
+
+
+def test_the_gamepads_left_stick_drives_by_velocity(open_console) -> None:
+    served, page = open_console(init=FAKE_PAD)
+    session: FakeSession = served.session
+    v = session.max_speed
+
+    def count(d: tuple[float, float]) -> int:
+        return sum(np.allclose(c[1:], d, rtol=1e-6, atol=1e-12) for c in calls(session, "velocity"))
+
+    page.evaluate("() => { window.__pad.axes = [0.6, -0.8, 0, 0]; }")  # full stick, up-right
+    wait_for(lambda: count((0.6 * v, 0.8 * v)) >= 2, "velocity messages for the full stick")
+    page.evaluate("() => { window.__pad.axes = [0.05, 0.1, 0, 0]; }")  # inside the dead zone
+    wait_for(lambda: session.call_names()[-1] == "hold", "a hold when the stick is released")
+    page.evaluate("() => { window.__pad.axes = [-0.575, 0, 0, 0]; }")  # half speed past the dead zone
+    wait_for(lambda: count((-0.5 * v, 0)) >= 1, "a velocity for the half stick")
+    assert count((0.6 * v, 0.8 * v)) + count((-0.5 * v, 0)) == len(calls(session, "velocity"))
 
 
 def test_space_stops_whatever_has_the_focus(open_console) -> None:

@@ -25,7 +25,7 @@
 //   decode(buf)     the binary state decoder (frames.js)
 
 import { Arena, COLORS } from "./arena.js";
-import { decodeState, stateFromJson } from "./frames.js";
+import { decodeState } from "./frames.js";
 import { Plots } from "./plots.js";
 
 const $ = (id) => document.getElementById(id);
@@ -107,7 +107,6 @@ function onText(text) {
   switch (msg.type) {
     case "hello": onHello(msg); break;
     case "role": setRole(msg.role); break;
-    case "state": onState(stateFromJson(msg)); break;
     case "event": onEvent(msg.event); break;
     case "error": showError(msg.error); break;
     case "end": onEnd(msg); break;

@@ -1,4 +1,4 @@
-// The server's state messages, decoded into one shape for the page (docs/console.md).
+// The server's binary state messages (FTS1, docs/console.md), decoded for the page.
 //
 // A state is {header, n, data, saturated}:
 //   header     the frame's JSON header: seq, t, state, m, dm, target, n, e_tilde, delta_norm,
@@ -43,29 +43,5 @@ export function decodeState(buffer) {
     for (let i = 0; i < count; i++) data[i] = view.getFloat32(start + 4 * i, true);
   }
   const saturated = new Uint8Array(buffer, start + 4 * count, n);
-  return { header, n, data, saturated };
-}
-
-/** The same shape from a JSON `{"type": "state", ...}` message (a script's format). */
-export function stateFromJson(msg) {
-  const n = msg.poses.length;
-  const data = new Float32Array(n * FIELDS);
-  const saturated = new Uint8Array(n);
-  for (let i = 0; i < n; i++) {
-    const o = i * FIELDS;
-    const p = msg.poses[i], z = msg.targets[i], e = msg.errors[i];
-    const w = msg.wheels ? msg.wheels[i] : [NaN, NaN];
-    data[o + X] = p[0]; data[o + Y] = p[1]; data[o + TH] = p[2];
-    data[o + ZX] = z[0]; data[o + ZY] = z[1];
-    data[o + EX] = e[0]; data[o + EY] = e[1];
-    data[o + WR] = w[0] ?? NaN; data[o + WL] = w[1] ?? NaN;
-    saturated[i] = msg.saturated && msg.saturated[i] ? 1 : 0;
-  }
-  const header = {
-    seq: msg.seq, t: msg.t, state: msg.state, m: msg.m, dm: msg.dm, target: msg.target, n,
-    e_tilde: msg.e_tilde, delta_norm: msg.delta_norm, worst: msg.worst,
-    worst_error: msg.worst_error ?? (msg.error_norms ? msg.error_norms[msg.worst] : null),
-    timing: msg.timing, event: msg.event,
-  };
   return { header, n, data, saturated };
 }
