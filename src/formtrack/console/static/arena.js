@@ -69,7 +69,7 @@ export class Arena {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d", { alpha: false });
     this.grid = document.createElement("canvas");
-    this.info = null; this.view = null; this.state = null;
+    this.info = null; this.view = null; this.state = null; this.px = null; this.py = null;
     this.cssW = 0; this.cssH = 0; this.dpr = 1;
     this.scale = 1; this.left = 0; this.top = 0;
     this.gridStale = true;
@@ -105,9 +105,8 @@ export class Arena {
     const d = state.data, l = this.offset();
     if (this.trails && this.trails.due(t)) {
       for (let j = 0; j < this.trailRows.length; j++) {
-        const o = this.trailRows[j] * FIELDS;
-        const [px, py] = this.point(d, o, l);
-        this.trails.set(j, px, py);
+        const o = this.trailRows[j] * FIELDS, th = d[o + TH];
+        this.trails.set(j, l ? d[o + X] + l * Math.cos(th) : d[o + X], l ? d[o + Y] + l * Math.sin(th) : d[o + Y]);
       }
       this.trails.commit(t);
     }
@@ -138,11 +137,6 @@ export class Arena {
   }
 
   offset() { return this.info && this.info.model === "unicycle" ? +this.info.offset_distance || 0 : 0; }
-
-  /** The controlled point of the robot at data offset o: (x, y) + l (cos, sin). */
-  point(d, o, l) {
-    return l ? [d[o + X] + l * Math.cos(d[o + TH]), d[o + Y] + l * Math.sin(d[o + TH])] : [d[o + X], d[o + Y]];
-  }
 
   /** A view around the first state's robots and targets when the session gives none. */
   fitView(state) {
@@ -248,12 +242,13 @@ export class Arena {
     ctx.lineWidth = 1.5; ctx.strokeStyle = COLORS.mTrail; ctx.beginPath();
     this.mRing.trace(ctx, 0, sx, sy); ctx.stroke();
 
-    // Screen positions of the controlled points, once.
-    const px = new Float32Array(n), py = new Float32Array(n);
+    // Screen positions of the controlled points, once (buffers kept between frames).
+    if (!this.px || this.px.length !== n) { this.px = new Float32Array(n); this.py = new Float32Array(n); }
+    const px = this.px, py = this.py;
     for (let i = 0; i < n; i++) {
-      const o = i * FIELDS;
-      const [x, y] = this.point(d, o, l);
-      px[i] = sx(x); py[i] = sy(y);
+      const o = i * FIELDS, th = d[o + TH];
+      px[i] = sx(uni ? d[o + X] + l * Math.cos(th) : d[o + X]);
+      py[i] = sy(uni ? d[o + Y] + l * Math.sin(th) : d[o + Y]);
     }
     ctx.lineWidth = 1; ctx.strokeStyle = COLORS.link; ctx.beginPath();
     for (let i = 0; i < n; i++) {

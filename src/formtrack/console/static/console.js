@@ -120,12 +120,16 @@ function onHello(msg) {
   api.info = info;
   arena.setInfo(info); plots.setInfo(info);
   document.body.classList.toggle("not-drivable", !info.drivable);
-  $("hint").textContent = info.drivable
-    ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
-    : "this run's path is not an operator path: watch, pause and stop (Space)";
+  showHint(info);
   if (info.name) $("title").textContent = `formtrack console · ${info.name}`;
   fillParams(info.params || {}, info.shapes);
   setRole(msg.role);
+}
+
+function showHint(info) {
+  $("hint").textContent = info.drivable
+    ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
+    : "this run's path is not an operator path: watch, pause and stop (Space)";
 }
 
 function onState(st) {
@@ -162,6 +166,8 @@ function setRole(role) {
   document.body.classList.toggle("role-control", role === "control");
   document.body.classList.toggle("role-watch", role === "watch");
   $("role-badge").textContent = role === "control" ? "in control" : role === "watch" ? "watching" : api.ended ? "ended" : "connecting";
+  if (role === "watch") $("hint").textContent = "watching: Take control to drive · Space: STOP (anyone may stop)";
+  else if (role === "control" && api.info) showHint(api.info);
   if (role !== "control") releaseAll(false);
   updateEnabled();
 }
