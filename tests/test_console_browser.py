@@ -118,9 +118,10 @@ def test_page_loads_with_the_token_and_not_without(open_console, browser: Browse
     base = served.url.split("?", 1)[0]
     stranger = browser.new_context()  # no cookie, no token
     try:
-        for path in ("", "static/console.js"):
+        for path in ("", "?token=" + served.token[::-1], "static/console.js"):
             response = stranger.new_page().goto(base + path)
             assert response is not None and response.status == 403, path
+            assert "token" in response.text()
     finally:
         stranger.close()
 
