@@ -47,10 +47,16 @@ VIEWPORT = {"width": 1280, "height": 800}
 
 
 class TimedSession(FakeSession):
-    """A FakeSession that also records the wall-clock time of each target/velocity call."""
+    """A FakeSession whose fleet is a grid on the canvas (5 x 4 m around m(t), the leader at
+    m), and that records the wall-clock time of each target/velocity call."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, n: int, **kwargs: Any) -> None:
+        super().__init__(n, **kwargs)
+        cols = int(np.ceil(np.sqrt(n * 5 / 4)))
+        rows = int(np.ceil(n / cols))
+        gx, gy = np.meshgrid(np.linspace(-2.5, 2.5, cols), np.linspace(-2.0, 2.0, rows))
+        grid = np.column_stack([gx.ravel(), gy.ravel()])[: n - 1] if n > 1 else np.zeros((0, 2))
+        self.offsets = np.vstack([grid, np.zeros((1, 2))])
         self.arrivals: list[tuple[float, tuple[Any, ...]]] = []
 
     def target(self, x: float, y: float) -> None:
@@ -161,11 +167,24 @@ def measure_input(page: Page, session: TimedSession) -> dict[str, Any]:
     }
 
 
-def run_case(browser: Any, robots: int, rate: float, seconds: float, fps: bool) -> dict[str, Any]:
+def shuttle(session: TimedSession, done: threading.Event) -> None:
+    """Drive the leader back and forth (trails and plots move; the fleet stays in view)."""
+    ends = ((-0.4, -0.2), (0.4, 0.2))
+    k = 0
+    while not done.wait(3.0 if k else 0.0):
+        session.target(*ends[k % 2])
+        k += 1
+
+
+def run_case(
+    browser: Any, robots: int, rate: float, seconds: float, fps: bool, shot: Path | None = None
+) -> dict[str, Any]:
     session = TimedSession(robots, dt=1 / rate)
     session.start()
-    session.target(2.5, 2.0)
     session.tick_every(1 / rate)
+    done = threading.Event()
+    driver = threading.Thread(target=shuttle, args=(session, done), daemon=True)
+    driver.start()
     server, thread, url = serve(session)
     try:
         context = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
@@ -175,10 +194,14 @@ def run_case(browser: Any, robots: int, rate: float, seconds: float, fps: bool) 
         result: dict[str, Any] = {"robots": robots, "rate_hz": rate}
         if fps:
             result["page"] = measure_fps(page, seconds)
+        if shot is not None:
+            page.screenshot(path=str(shot))
         result["input"] = measure_input(page, session)
         context.close()
         return result
     finally:
+        done.set()
+        driver.join(10)
         session.stop_ticking()
         server.shutdown()
         thread.join(10)
@@ -190,10 +213,11 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=60.0)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--screenshot", type=Path, default=None, help="PNG of the big fleet's page")
     args = parser.parse_args()
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        big = run_case(browser, args.robots, args.rate, args.seconds, fps=True)
+        big = run_case(browser, args.robots, args.rate, args.seconds, True, args.screenshot)
         small = run_case(browser, 3, args.rate, args.seconds, fps=True)
         version = browser.version
         browser.close()

@@ -36,10 +36,10 @@ function makePlot(el, labels, stroke) {
     width: Math.max(200, el.clientWidth), height: 110, series,
     scales: {
       x: { time: false, range: (u, lo, hi) => (hi < WINDOW ? [0, WINDOW] : [hi - WINDOW, hi]) },
-      y: { range: (u, lo, hi) => [0, hi > 0 ? 1.1 * hi : 1] } },
+      y: { range: (u, lo, hi) => [0, Math.max(1e-3, 1.1 * hi || 0)] } }, // from 0, at least 1 mm
     legend: { show: labels.length <= 6, live: false },
     cursor: { drag: { x: false, y: false } },
-    axes: [{ size: 28 }, { size: 44 }],
+    axes: [{ size: 28 }, { size: 52 }],
   }, [[]].concat(labels.map(() => [])), el);
 }
 
