@@ -7,7 +7,10 @@ started and the leader driven towards a far target, and opens the page in the sy
 (``/usr/bin/chromium``, headless, 1280 x 800):
 
 * frames/s: ``window.formtrackConsole.frames`` over the measurement (and per second: min,
-  median), the states decoded per second, the page's drawing time per frame (``drawMs``);
+  median), the states decoded per second, the page's drawing time per frame (``drawMs``, the
+  JavaScript side), and the full cost of one frame, rasterised (``benchDraw``: 60 frames drawn
+  at once, each forced to pixels; min and median ms) — the figure that least depends on what
+  else the machine runs;
 * input latency, with 3 robots and with the big fleet: for mouse drags and arrow keys, the
   page's event-to-``WebSocket.send`` time, and event-to-session time: the browser event's time
   (``performance.timeOrigin + event.timeStamp``) to the session's call, as the server makes it
@@ -104,6 +107,10 @@ def measure_fps(page: Page, seconds: float) -> dict[str, Any]:
         "fps_median_per_second": round(statistics.median(per_second), 1),
         "states_per_s": round((s1 - s0) / span, 1),
         "draw_ms": round(page.evaluate("() => window.formtrackConsole.drawMs"), 2),
+        # The drawing cost without the frame clock: 60 frames drawn at once, each rasterised.
+        "raster_ms": {
+            k: round(v, 2) for k, v in page.evaluate("() => formtrackConsole.benchDraw(60)").items()
+        },
     }
 
 
@@ -235,11 +242,11 @@ def main() -> None:
         "load_average_1min": round(os.getloadavg()[0], 2),
         "cases": [big, small],
     }
-    print(f"{'robots':>6} {'fps':>5} {'min/s':>5} {'states/s':>8} {'draw ms':>7}  input")
+    print(f"{'robots':>6} {'fps':>5} {'min/s':>5} {'states/s':>8} {'raster ms':>9}  input")
     for case in report["cases"]:
         pg = case["page"]
         line = f"{case['robots']:>6} {pg['fps']:>5} {pg['fps_min_per_second']:>5}"
-        line += f" {pg['states_per_s']:>8} {pg['draw_ms']:>7}"
+        line += f" {pg['states_per_s']:>8} {pg['raster_ms']['min']:>9}"
         for name, lat in case["input"].items():
             s, q = lat["event_to_send_ms"], lat["event_to_session_ms"]
             line += f"  {name}: send p50/p99 {s['p50']}/{s['p99']}"

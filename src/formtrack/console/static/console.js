@@ -23,6 +23,8 @@
 //   toWorld(px, py) the inverse
 //   colors          the arena's colours (COLORS in arena.js)
 //   decode(buf)     the binary state decoder (frames.js)
+//   benchDraw(k)    draw the arena k times at once, each rasterised (getImageData forces it):
+//                   {min, median} ms per frame, the drawing cost without the frame clock
 
 import { Arena, COLORS } from "./arena.js";
 import { decodeState } from "./frames.js";
@@ -47,8 +49,21 @@ const api = {
   toWorld: (px, py) => arena.toWorld(px, py),
   colors: COLORS,
   decode: decodeState,
+  benchDraw,
 };
 window.formtrackConsole = api;
+
+function benchDraw(k = 30) {
+  const ctx = $("arena").getContext("2d"), times = [];
+  for (let i = 0; i < k; i++) {
+    const t0 = performance.now();
+    arena.draw();
+    ctx.getImageData(0, 0, 1, 1);
+    times.push(performance.now() - t0);
+  }
+  times.sort((a, b) => a - b);
+  return { min: times[0], median: times[k >> 1] };
+}
 
 let ws = null;
 let state = null; // the last decoded state
