@@ -26,8 +26,10 @@ export const COLORS = {
 
 const MARGIN = 28; // px around the view
 const MAX_TRAILS = 200; // robots that get a trail
-const TRAIL_SECONDS = 10, TRAIL_POINTS = 200; // one point per 50 ms
-const M_SECONDS = 30, M_POINTS = 600;
+// One trail point per 100 ms of run time: the trails change ten times a second, so they are
+// drawn into the background layer then, not in every frame.
+const TRAIL_SECONDS = 10, TRAIL_POINTS = 100;
+const M_SECONDS = 30, M_POINTS = 300;
 
 /** A ring of 2-D points sampled at most every `seconds / cap` s of run time. */
 class Ring {
@@ -68,11 +70,12 @@ export class Arena {
   constructor(canvas) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d", { alpha: false });
-    this.grid = document.createElement("canvas");
+    this.grid = document.createElement("canvas"); // grid, labels, arena boundary
+    this.back = document.createElement("canvas"); // the grid and the trails
     this.info = null; this.view = null; this.state = null; this.px = null; this.py = null;
     this.cssW = 0; this.cssH = 0; this.dpr = 1;
     this.scale = 1; this.left = 0; this.top = 0;
-    this.gridStale = true;
+    this.gridStale = true; this.backStale = true;
     this.trailRows = new Int32Array(0);
     this.trails = null; this.mRing = new Ring(1, M_POINTS, M_SECONDS);
   }
@@ -109,9 +112,10 @@ export class Arena {
         this.trails.set(j, l ? d[o + X] + l * Math.cos(th) : d[o + X], l ? d[o + Y] + l * Math.sin(th) : d[o + Y]);
       }
       this.trails.commit(t);
+      this.backStale = true;
     }
     const m = state.header.m;
-    if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); }
+    if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); this.backStale = true; }
     if (!Array.isArray(this.info.arena)) this.growView(state);
   }
 
@@ -214,15 +218,34 @@ export class Arena {
       arena.forEach((p, i) => { const [sx, sy] = this.toScreen(p[0], p[1]); i ? c.lineTo(sx, sy) : c.moveTo(sx, sy); });
       c.closePath(); c.stroke();
     }
-    this.gridStale = false;
+    this.gridStale = false; this.backStale = true;
+  }
+
+  /** The background layer: the grid, then the trails and m(t)'s trail. */
+  drawBack() {
+    const b = this.back, c = b.getContext("2d", { alpha: false });
+    if (b.width !== this.canvas.width || b.height !== this.canvas.height) {
+      b.width = this.canvas.width; b.height = this.canvas.height;
+    }
+    c.setTransform(1, 0, 0, 1, 0, 0); c.drawImage(this.grid, 0, 0);
+    c.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    const s = this.scale, L = this.left, T = this.top;
+    const sx = (x) => L + s * x, sy = (y) => T - s * y;
+    c.lineWidth = 1; c.strokeStyle = COLORS.trail; c.beginPath();
+    if (this.trails) for (let j = 0; j < this.trailRows.length; j++) this.trails.trace(c, j, sx, sy);
+    c.stroke();
+    c.lineWidth = 1.5; c.strokeStyle = COLORS.mTrail; c.beginPath();
+    this.mRing.trace(c, 0, sx, sy); c.stroke();
+    this.backStale = false;
   }
 
   /** Draw one frame (called from requestAnimationFrame). */
   draw() {
     this.resize(); this.layout();
     if (this.gridStale) this.drawGrid();
+    if (this.backStale) this.drawBack();
     const ctx = this.ctx;
-    ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(this.grid, 0, 0);
+    ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(this.back, 0, 0);
     ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
     const st = this.state;
     if (!st || !this.info) {
@@ -235,12 +258,6 @@ export class Arena {
     const d = st.data, n = st.n, l = this.offset(), uni = l !== 0;
     const parents = this.info.parents || [];
     const big = n > MAX_TRAILS;
-
-    ctx.lineWidth = 1; ctx.strokeStyle = COLORS.trail; ctx.beginPath();
-    if (this.trails) for (let j = 0; j < this.trailRows.length; j++) this.trails.trace(ctx, j, sx, sy);
-    ctx.stroke();
-    ctx.lineWidth = 1.5; ctx.strokeStyle = COLORS.mTrail; ctx.beginPath();
-    this.mRing.trace(ctx, 0, sx, sy); ctx.stroke();
 
     // Screen positions of the controlled points, once (buffers kept between frames).
     if (!this.px || this.px.length !== n) { this.px = new Float32Array(n); this.py = new Float32Array(n); }
@@ -257,17 +274,33 @@ export class Arena {
     }
     ctx.stroke();
 
-    const rGhost = big ? 2 : Math.max(3, Math.min(8, 0.05 * s));
+    const rGhost = Math.max(3, Math.min(8, 0.05 * s));
     ctx.strokeStyle = COLORS.ghost; ctx.beginPath();
     for (let i = 0; i < n; i++) {
       const o = i * FIELDS, gx = sx(d[o + ZX]), gy = sy(d[o + ZY]);
-      if (big) ctx.rect(gx - rGhost, gy - rGhost, 2 * rGhost, 2 * rGhost);
+      if (big) ctx.rect(gx - 1.5, gy - 1.5, 3, 3); // a filled dot: cheaper than 10^3 outlines
       else { ctx.moveTo(gx + rGhost, gy); ctx.arc(gx, gy, rGhost, 0, 2 * Math.PI); }
     }
-    ctx.stroke();
+    if (big) { ctx.fillStyle = COLORS.ghost; ctx.fill(); } else ctx.stroke();
 
     this.drawBodies(st, sx, sy, uni, l, parents);
     this.drawMarkers(st, px, py, sx, sy);
+  }
+
+  /** Disc sprites of radius r (CSS px) for the robot, saturated and leader colours. */
+  sprites(r) {
+    const key = `${r}@${this.dpr}`;
+    if (this.spriteKey === key) return this.spriteCache;
+    const rr = r * this.dpr, size = Math.ceil(2 * rr + 2);
+    const images = [COLORS.robot, COLORS.saturated, COLORS.leader].map((color) => {
+      const c = document.createElement("canvas");
+      c.width = size; c.height = size;
+      const g = c.getContext("2d");
+      g.fillStyle = color; g.beginPath(); g.arc(size / 2, size / 2, rr, 0, 2 * Math.PI); g.fill();
+      return c;
+    });
+    this.spriteKey = key; this.spriteCache = { images, size };
+    return this.spriteCache;
   }
 
   drawBodies(st, sx, sy, uni, l, parents) {
@@ -276,17 +309,18 @@ export class Arena {
     const v = this.view || [-5, -5, 5, 5];
     const spacing = Math.sqrt(((v[2] - v[0]) * (v[3] - v[1])) / Math.max(1, n)) * s;
     const r = Math.max(2, Math.min(14, spacing / 3, (uni ? Math.max(l, 0.08) : 0.06) * s));
-    const batches = [[COLORS.robot, 0], [COLORS.saturated, 1], [COLORS.leader, 2]];
+    // Discs are stamped from a sprite per colour: a bitmap copy is far cheaper to raster
+    // than 10^3 antialiased arcs in one path.
+    const sprites = this.sprites(r);
     const kind = (i) => ((parents[i] ?? 0) < 0 ? 2 : st.saturated[i] ? 1 : 0);
-    for (const [color, k] of batches) {
-      ctx.fillStyle = color; ctx.beginPath();
-      for (let i = 0; i < n; i++) {
-        if (kind(i) !== k) continue;
-        const o = i * FIELDS, x = sx(d[o + X]), y = sy(d[o + Y]);
-        ctx.moveTo(x + r, y); ctx.arc(x, y, r, 0, 2 * Math.PI);
-      }
-      ctx.fill();
+    const half = sprites.size / 2;
+    ctx.setTransform(1, 0, 0, 1, 0, 0); // the sprites are in device pixels
+    const k = this.dpr;
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS;
+      ctx.drawImage(sprites.images[kind(i)], Math.round(k * sx(d[o + X]) - half), Math.round(k * sy(d[o + Y]) - half));
     }
+    ctx.setTransform(k, 0, 0, k, 0, 0);
     if (!uni) return;
     // Heading line from the rear mark (x, y) to the front mark (x, y) + l (cos, sin).
     ctx.lineWidth = Math.max(1, r / 5); ctx.strokeStyle = COLORS.heading; ctx.beginPath();

@@ -23,8 +23,9 @@
 //   toWorld(px, py) the inverse
 //   colors          the arena's colours (COLORS in arena.js)
 //   decode(buf)     the binary state decoder (frames.js)
-//   benchDraw(k)    draw the arena k times at once, each rasterised (getImageData forces it):
-//                   {min, median} ms per frame, the drawing cost without the frame clock
+//   benchDraw(k)    draw the arena k times at once, each rasterised (getImageData forces it), the
+//                   trails' layer redrawn in one frame of 6 as at 60 frames/s: {min, median, mean,
+//                   max} ms per frame, the drawing cost without the frame clock
 
 import { Arena, COLORS } from "./arena.js";
 import { decodeState } from "./frames.js";
@@ -57,12 +58,14 @@ function benchDraw(k = 30) {
   const ctx = $("arena").getContext("2d"), times = [];
   for (let i = 0; i < k; i++) {
     const t0 = performance.now();
+    if (i % 6 === 0) arena.backStale = true; // the trails change 10 times a second: 1 frame in 6
     arena.draw();
     ctx.getImageData(0, 0, 1, 1);
     times.push(performance.now() - t0);
   }
+  const mean = times.reduce((a, b) => a + b, 0) / k;
   times.sort((a, b) => a - b);
-  return { min: times[0], median: times[k >> 1] };
+  return { min: times[0], median: times[k >> 1], mean, max: times[k - 1] };
 }
 
 let ws = null;

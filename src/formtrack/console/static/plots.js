@@ -27,6 +27,12 @@ class Columns {
   }
 }
 
+/** The x range: the last WINDOW s of the times shown (0..WINDOW until then). */
+function lastWindow(times) {
+  const last = times && times.length ? times[times.length - 1] : 0;
+  return last < WINDOW ? [0, WINDOW] : [last - WINDOW, last];
+}
+
 function makePlot(el, labels, stroke) {
   if (typeof window.uPlot !== "function") return null;
   const series = [{ label: "t (s)" }].concat(labels.map((label, j) => ({
@@ -35,8 +41,8 @@ function makePlot(el, labels, stroke) {
   return new window.uPlot({
     width: Math.max(200, el.clientWidth), height: 110, series,
     scales: {
-      x: { time: false, range: (u, lo, hi) => (hi < WINDOW ? [0, WINDOW] : [hi - WINDOW, hi]) },
-      y: { range: (u, lo, hi) => [0, Math.max(1e-3, 1.1 * hi || 0)] } }, // from 0, at least 1 mm
+      x: { time: false, range: (u) => lastWindow(u.data[0]) },
+      y: { range: (u, lo, hi) => [0, Math.max(0.01, 1.1 * hi || 0)] } }, // from 0, at least 1 cm
     legend: { show: labels.length <= 6, live: false },
     cursor: { drag: { x: false, y: false } },
     axes: [{ size: 28 }, { size: 52 }],
