@@ -26,8 +26,10 @@ export const COLORS = {
 
 const MARGIN = 28; // px around the view
 const MAX_TRAILS = 200; // robots that get a trail
-const TRAIL_SECONDS = 10, TRAIL_POINTS = 200; // one point per 50 ms
-const M_SECONDS = 30, M_POINTS = 600;
+// One trail point per 100 ms of run time: the trails change ten times a second, so they are
+// drawn into the background layer then, not in every frame.
+const TRAIL_SECONDS = 10, TRAIL_POINTS = 100;
+const M_SECONDS = 30, M_POINTS = 300;
 
 /** A ring of 2-D points sampled at most every `seconds / cap` s of run time. */
 class Ring {
@@ -68,11 +70,12 @@ export class Arena {
   constructor(canvas) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d", { alpha: false });
-    this.grid = document.createElement("canvas");
-    this.info = null; this.view = null; this.state = null;
+    this.grid = document.createElement("canvas"); // grid, labels, arena boundary
+    this.back = document.createElement("canvas"); // the grid and the trails
+    this.info = null; this.view = null; this.state = null; this.px = null; this.py = null;
     this.cssW = 0; this.cssH = 0; this.dpr = 1;
     this.scale = 1; this.left = 0; this.top = 0;
-    this.gridStale = true;
+    this.gridStale = true; this.backStale = true;
     this.trailRows = new Int32Array(0);
     this.trails = null; this.mRing = new Ring(1, M_POINTS, M_SECONDS);
   }
@@ -105,22 +108,39 @@ export class Arena {
     const d = state.data, l = this.offset();
     if (this.trails && this.trails.due(t)) {
       for (let j = 0; j < this.trailRows.length; j++) {
-        const o = this.trailRows[j] * FIELDS;
-        const [px, py] = this.point(d, o, l);
-        this.trails.set(j, px, py);
+        const o = this.trailRows[j] * FIELDS, th = d[o + TH];
+        this.trails.set(j, l ? d[o + X] + l * Math.cos(th) : d[o + X], l ? d[o + Y] + l * Math.sin(th) : d[o + Y]);
       }
       this.trails.commit(t);
+      this.backStale = true;
     }
     const m = state.header.m;
-    if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); }
+    if (m && this.mRing.due(t)) { this.mRing.set(0, m[0], m[1]); this.mRing.commit(t); this.backStale = true; }
+    if (!Array.isArray(this.info.arena)) this.growView(state);
+  }
+
+  /** Without an arena the operator may drive anywhere: widen the view (never narrow it) to
+   *  keep the robots, m and the target on the canvas. */
+  growView(state) {
+    const v = this.view, d = state.data, h = state.header;
+    let x0 = v[0], y0 = v[1], x1 = v[2], y1 = v[3];
+    const grow = (x, y) => {
+      if (!Number.isFinite(x) || !Number.isFinite(y)) return;
+      x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+    };
+    for (let i = 0; i < state.n; i++) grow(d[i * FIELDS + X], d[i * FIELDS + Y]);
+    if (h.m) grow(h.m[0], h.m[1]);
+    if (h.target) grow(h.target[0], h.target[1]);
+    if (x0 === v[0] && y0 === v[1] && x1 === v[2] && y1 === v[3]) return;
+    const pad = 0.25 * Math.max(x1 - x0, y1 - y0);
+    this.view = [
+      x0 < v[0] ? x0 - pad : v[0], y0 < v[1] ? y0 - pad : v[1],
+      x1 > v[2] ? x1 + pad : v[2], y1 > v[3] ? y1 + pad : v[3],
+    ];
+    this.gridStale = true;
   }
 
   offset() { return this.info && this.info.model === "unicycle" ? +this.info.offset_distance || 0 : 0; }
-
-  /** The controlled point of the robot at data offset o: (x, y) + l (cos, sin). */
-  point(d, o, l) {
-    return l ? [d[o + X] + l * Math.cos(d[o + TH]), d[o + Y] + l * Math.sin(d[o + TH])] : [d[o + X], d[o + Y]];
-  }
 
   /** A view around the first state's robots and targets when the session gives none. */
   fitView(state) {
@@ -174,6 +194,7 @@ export class Arena {
     const [wx0, wy1] = this.toWorld(0, 0), [wx1, wy0] = this.toWorld(this.cssW, this.cssH);
     const step = niceStep(Math.max(wx1 - wx0, wy1 - wy0) * 0.6);
     const digits = Math.max(0, -Math.floor(Math.log10(step)));
+    const label = (u) => (Math.abs(u) < step * 1e-6 ? 0 : u).toFixed(digits); // no "-0.0"
     c.strokeStyle = COLORS.grid; c.lineWidth = 1; c.beginPath();
     for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
       const px = Math.round(this.toScreen(x, 0)[0]) + 0.5; c.moveTo(px, 0); c.lineTo(px, this.cssH);
@@ -185,11 +206,11 @@ export class Arena {
     c.fillStyle = COLORS.gridLabel; c.font = "11px system-ui, sans-serif"; c.textBaseline = "top";
     for (let x = Math.ceil(wx0 / step) * step; x <= wx1; x += step) {
       const px = this.toScreen(x, 0)[0];
-      if (px > 44) c.fillText(`${x.toFixed(digits)} m`, px + 3, this.cssH - 14); // clear of y labels
+      if (px > 44) c.fillText(`${label(x)} m`, px + 3, this.cssH - 14); // clear of y labels
     }
     for (let y = Math.ceil(wy0 / step) * step; y <= wy1; y += step) {
       const py = this.toScreen(0, y)[1];
-      if (py < this.cssH - 30) c.fillText(`${y.toFixed(digits)} m`, 3, py + 2); // clear of x labels
+      if (py < this.cssH - 30) c.fillText(`${label(y)} m`, 3, py + 2); // clear of x labels
     }
     const arena = this.info && this.info.arena;
     if (Array.isArray(arena) && arena.length >= 3) {
@@ -197,15 +218,34 @@ export class Arena {
       arena.forEach((p, i) => { const [sx, sy] = this.toScreen(p[0], p[1]); i ? c.lineTo(sx, sy) : c.moveTo(sx, sy); });
       c.closePath(); c.stroke();
     }
-    this.gridStale = false;
+    this.gridStale = false; this.backStale = true;
+  }
+
+  /** The background layer: the grid, then the trails and m(t)'s trail. */
+  drawBack() {
+    const b = this.back, c = b.getContext("2d", { alpha: false });
+    if (b.width !== this.canvas.width || b.height !== this.canvas.height) {
+      b.width = this.canvas.width; b.height = this.canvas.height;
+    }
+    c.setTransform(1, 0, 0, 1, 0, 0); c.drawImage(this.grid, 0, 0);
+    c.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    const s = this.scale, L = this.left, T = this.top;
+    const sx = (x) => L + s * x, sy = (y) => T - s * y;
+    c.lineWidth = 1; c.strokeStyle = COLORS.trail; c.beginPath();
+    if (this.trails) for (let j = 0; j < this.trailRows.length; j++) this.trails.trace(c, j, sx, sy);
+    c.stroke();
+    c.lineWidth = 1.5; c.strokeStyle = COLORS.mTrail; c.beginPath();
+    this.mRing.trace(c, 0, sx, sy); c.stroke();
+    this.backStale = false;
   }
 
   /** Draw one frame (called from requestAnimationFrame). */
   draw() {
     this.resize(); this.layout();
     if (this.gridStale) this.drawGrid();
+    if (this.backStale) this.drawBack();
     const ctx = this.ctx;
-    ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(this.grid, 0, 0);
+    ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(this.back, 0, 0);
     ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
     const st = this.state;
     if (!st || !this.info) {
@@ -219,18 +259,13 @@ export class Arena {
     const parents = this.info.parents || [];
     const big = n > MAX_TRAILS;
 
-    ctx.lineWidth = 1; ctx.strokeStyle = COLORS.trail; ctx.beginPath();
-    if (this.trails) for (let j = 0; j < this.trailRows.length; j++) this.trails.trace(ctx, j, sx, sy);
-    ctx.stroke();
-    ctx.lineWidth = 1.5; ctx.strokeStyle = COLORS.mTrail; ctx.beginPath();
-    this.mRing.trace(ctx, 0, sx, sy); ctx.stroke();
-
-    // Screen positions of the controlled points, once.
-    const px = new Float32Array(n), py = new Float32Array(n);
+    // Screen positions of the controlled points, once (buffers kept between frames).
+    if (!this.px || this.px.length !== n) { this.px = new Float32Array(n); this.py = new Float32Array(n); }
+    const px = this.px, py = this.py;
     for (let i = 0; i < n; i++) {
-      const o = i * FIELDS;
-      const [x, y] = this.point(d, o, l);
-      px[i] = sx(x); py[i] = sy(y);
+      const o = i * FIELDS, th = d[o + TH];
+      px[i] = sx(uni ? d[o + X] + l * Math.cos(th) : d[o + X]);
+      py[i] = sy(uni ? d[o + Y] + l * Math.sin(th) : d[o + Y]);
     }
     ctx.lineWidth = 1; ctx.strokeStyle = COLORS.link; ctx.beginPath();
     for (let i = 0; i < n; i++) {
@@ -239,17 +274,33 @@ export class Arena {
     }
     ctx.stroke();
 
-    const rGhost = big ? 2 : Math.max(3, Math.min(8, 0.05 * s));
+    const rGhost = Math.max(3, Math.min(8, 0.05 * s));
     ctx.strokeStyle = COLORS.ghost; ctx.beginPath();
     for (let i = 0; i < n; i++) {
       const o = i * FIELDS, gx = sx(d[o + ZX]), gy = sy(d[o + ZY]);
-      if (big) ctx.rect(gx - rGhost, gy - rGhost, 2 * rGhost, 2 * rGhost);
+      if (big) ctx.rect(gx - 1.5, gy - 1.5, 3, 3); // a filled dot: cheaper than 10^3 outlines
       else { ctx.moveTo(gx + rGhost, gy); ctx.arc(gx, gy, rGhost, 0, 2 * Math.PI); }
     }
-    ctx.stroke();
+    if (big) { ctx.fillStyle = COLORS.ghost; ctx.fill(); } else ctx.stroke();
 
     this.drawBodies(st, sx, sy, uni, l, parents);
     this.drawMarkers(st, px, py, sx, sy);
+  }
+
+  /** Disc sprites of radius r (CSS px) for the robot, saturated and leader colours. */
+  sprites(r) {
+    const key = `${r}@${this.dpr}`;
+    if (this.spriteKey === key) return this.spriteCache;
+    const rr = r * this.dpr, size = Math.ceil(2 * rr + 2);
+    const images = [COLORS.robot, COLORS.saturated, COLORS.leader].map((color) => {
+      const c = document.createElement("canvas");
+      c.width = size; c.height = size;
+      const g = c.getContext("2d");
+      g.fillStyle = color; g.beginPath(); g.arc(size / 2, size / 2, rr, 0, 2 * Math.PI); g.fill();
+      return c;
+    });
+    this.spriteKey = key; this.spriteCache = { images, size };
+    return this.spriteCache;
   }
 
   drawBodies(st, sx, sy, uni, l, parents) {
@@ -258,17 +309,18 @@ export class Arena {
     const v = this.view || [-5, -5, 5, 5];
     const spacing = Math.sqrt(((v[2] - v[0]) * (v[3] - v[1])) / Math.max(1, n)) * s;
     const r = Math.max(2, Math.min(14, spacing / 3, (uni ? Math.max(l, 0.08) : 0.06) * s));
-    const batches = [[COLORS.robot, 0], [COLORS.saturated, 1], [COLORS.leader, 2]];
+    // Discs are stamped from a sprite per colour: a bitmap copy is far cheaper to raster
+    // than 10^3 antialiased arcs in one path.
+    const sprites = this.sprites(r);
     const kind = (i) => ((parents[i] ?? 0) < 0 ? 2 : st.saturated[i] ? 1 : 0);
-    for (const [color, k] of batches) {
-      ctx.fillStyle = color; ctx.beginPath();
-      for (let i = 0; i < n; i++) {
-        if (kind(i) !== k) continue;
-        const o = i * FIELDS, x = sx(d[o + X]), y = sy(d[o + Y]);
-        ctx.moveTo(x + r, y); ctx.arc(x, y, r, 0, 2 * Math.PI);
-      }
-      ctx.fill();
+    const half = sprites.size / 2;
+    ctx.setTransform(1, 0, 0, 1, 0, 0); // the sprites are in device pixels
+    const k = this.dpr;
+    for (let i = 0; i < n; i++) {
+      const o = i * FIELDS;
+      ctx.drawImage(sprites.images[kind(i)], Math.round(k * sx(d[o + X]) - half), Math.round(k * sy(d[o + Y]) - half));
     }
+    ctx.setTransform(k, 0, 0, k, 0, 0);
     if (!uni) return;
     // Heading line from the rear mark (x, y) to the front mark (x, y) + l (cos, sin).
     ctx.lineWidth = Math.max(1, r / 5); ctx.strokeStyle = COLORS.heading; ctx.beginPath();

@@ -24,9 +24,12 @@
 //   toWorld(px, py) the inverse
 //   colors          the arena's colours (COLORS in arena.js)
 //   decode(buf)     the binary state decoder (frames.js)
+//   benchDraw(k)    draw the arena k times at once, each rasterised (getImageData forces it), the
+//                   trails' layer redrawn in one frame of 6 as at 60 frames/s: {min, median, mean,
+//                   max} ms per frame, the drawing cost without the frame clock
 
 import { Arena, COLORS } from "./arena.js";
-import { decodeState, stateFromJson } from "./frames.js";
+import { decodeState } from "./frames.js";
 import { Plots } from "./plots.js";
 
 const $ = (id) => document.getElementById(id);
@@ -48,8 +51,23 @@ const api = {
   toWorld: (px, py) => arena.toWorld(px, py),
   colors: COLORS,
   decode: decodeState,
+  benchDraw,
 };
 window.formtrackConsole = api;
+
+function benchDraw(k = 30) {
+  const ctx = $("arena").getContext("2d"), times = [];
+  for (let i = 0; i < k; i++) {
+    const t0 = performance.now();
+    if (i % 6 === 0) arena.backStale = true; // the trails change 10 times a second: 1 frame in 6
+    arena.draw();
+    ctx.getImageData(0, 0, 1, 1);
+    times.push(performance.now() - t0);
+  }
+  const mean = times.reduce((a, b) => a + b, 0) / k;
+  times.sort((a, b) => a - b);
+  return { min: times[0], median: times[k >> 1], mean, max: times[k - 1] };
+}
 
 let ws = null;
 let state = null; // the last decoded state
@@ -114,7 +132,6 @@ function onText(text) {
   switch (msg.type) {
     case "hello": onHello(msg); break;
     case "role": setRole(msg.role); break;
-    case "state": onState(stateFromJson(msg)); break;
     case "event": onEvent(msg.event); break;
     case "error": showError(msg.error); break;
     case "end": onEnd(msg); break;
@@ -129,12 +146,16 @@ function onHello(msg) {
   arena.setInfo(info); plots.setInfo(info);
   dirty = true;
   document.body.classList.toggle("not-drivable", !info.drivable);
-  $("hint").textContent = info.drivable
-    ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
-    : "this run's path is not an operator path: watch, pause and stop (Space)";
+  showHint(info);
   if (info.name) $("title").textContent = `formtrack console · ${info.name}`;
   fillParams(info.params || {}, info.shapes);
   setRole(msg.role);
+}
+
+function showHint(info) {
+  $("hint").textContent = info.drivable
+    ? "drag or click: target · arrows / WASD / gamepad: drive · Space: STOP"
+    : "this run's path is not an operator path: watch, pause and stop (Space)";
 }
 
 function onState(st) {
@@ -173,6 +194,8 @@ function setRole(role) {
   document.body.classList.toggle("role-control", role === "control");
   document.body.classList.toggle("role-watch", role === "watch");
   $("role-badge").textContent = role === "control" ? "in control" : role === "watch" ? "watching" : api.ended ? "ended" : "connecting";
+  if (role === "watch") $("hint").textContent = "watching: Take control to drive · Space: STOP (anyone may stop)";
+  else if (role === "control" && api.info) showHint(api.info);
   if (role !== "control") releaseAll(false);
   updateEnabled();
 }
