@@ -109,6 +109,8 @@ def test_an_operator_drives_an_l_and_the_keys_then_the_formation_is_kept(console
     page.mouse.down()
     page.mouse.move(*screen(page, *corner), steps=15)
     wait_for(lambda: np.allclose(m_now(session), session.path.target, atol=1e-6), "m at the corner")
+    reached = session.path.target.copy()  # the corner as the page measured it (sub-pixel)
+    np.testing.assert_allclose(reached, corner, atol=0.01)
     page.mouse.move(*screen(page, *end), steps=15)
     page.mouse.up()
     target = session.path.target.copy()
@@ -132,7 +134,7 @@ def test_an_operator_drives_an_l_and_the_keys_then_the_formation_is_kept(console
     acc = np.diff(dm, axis=0) / DT
     assert np.hypot(acc[:, 0], acc[:, 1]).max() <= A_MAX * (1 + 1e-9)
     # The L: along x first (no y at all until the corner was reached), then up to the end.
-    at_corner = int(np.argmax(np.hypot(*(m - corner).T) < 1e-6))
+    at_corner = int(np.argmax(np.hypot(*(m - reached).T) < 1e-6))
     assert at_corner > 0 and np.abs(m[:at_corner, 1]).max() < 1e-6  # sub-pixel rounding only
     assert np.all(np.diff(m[:at_corner, 0]) >= -A_MAX * DT**2)  # settling: within a_max h^2
     assert np.hypot(*(m - target).T).min() < 1e-6

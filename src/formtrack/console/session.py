@@ -388,9 +388,14 @@ class _Base(Session):
         self._ended.set()
 
 
+#: Without an arena, the view of a run an operator drives reaches this far (m) beyond the
+#: robots and the path's start: room to drive before the page has to widen its view.
+DRIVING_ROOM = 1.5
+
+
 def _view(s: Scenario, arena: list[list[float]] | None) -> list[float]:
     """``[xmin, ymin, xmax, ymax]`` to draw: the arena, or the robots and the path's start
-    with a margin."""
+    with a margin (:data:`DRIVING_ROOM` at least when the path is an operator's)."""
     if arena is not None:
         a = np.asarray(arena, dtype=np.float64)
         lo, hi = a.min(axis=0), a.max(axis=0)
@@ -400,6 +405,8 @@ def _view(s: Scenario, arena: list[list[float]] | None) -> list[float]:
         allp = np.vstack([pts, m0])
         lo, hi = allp.min(axis=0), allp.max(axis=0)
         pad = max(0.5, 0.25 * float(np.max(hi - lo)))
+        if s.path.type == "operator":
+            pad = max(pad, DRIVING_ROOM)
         lo, hi = lo - pad, hi + pad
     return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
 

@@ -15,6 +15,6 @@ control: {law: gamma1, velocities: approximate, k: 1, km: 1, tau: 0.2, filter_in
 simulation: {mode: sampled, t_final: 120, dt: 0.04}
 live:
   safety:
-    arena: [[-0.6, -0.9], [3.4, 2.5]]
+    arena: [[-1.0, -1.2], [4.2, 2.8]]
   emulate:
-    view: [[-0.6, -0.9], [3.4, 2.5]]
+    view: [[-1.0, -1.2], [4.2, 2.8]]
