@@ -37,6 +37,8 @@ LAYERS = {
     "runtime": 4,
     "analysis": 4,
     "metrics": 4,
+    # the field's file formats (MCAP, ROS 2 bags): pure consumers of the Trajectory record
+    "formats": 4,
     # L5 what a command does end to end; pictures
     "workflows": 5,
     "plotting": 5,
@@ -175,6 +177,16 @@ def test_web_libraries_only_in_console(path: Path) -> None:
         return
     for name in _imports(path):
         assert name.split(".")[0] not in ("starlette", "uvicorn", "websockets"), (
+            f"{path.relative_to(SRC)} imports {name}"
+        )
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
+def test_format_libraries_only_in_formats(path: Path) -> None:
+    if _top(path) == "formats":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] not in ("foxglove", "mcap", "mcap_protobuf", "rosbags"), (
             f"{path.relative_to(SRC)} imports {name}"
         )
 

@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``formtrack``."""
     from formtrack.cli.analyze import add_analyze_parser
     from formtrack.cli.console import add_console_parser
+    from formtrack.cli.export import add_export_parser
     from formtrack.cli.live import add_live_parsers
     from formtrack.cli.run import add_run_parsers
     from formtrack.cli.sweep import add_sweep_parser
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     add_live_parsers(sub)
     add_console_parser(sub)
+    add_export_parser(sub)
     return p
 
 

@@ -1,0 +1,128 @@
+"""The 3D scene of a run (Foxglove ``SceneUpdate``): robot bodies, their controlled points,
+the formation links, the arena, trails of the robots and of m(t).
+
+Bodies are entities in the robot frames (``frame_locked``), so they follow the transforms on
+``/formtrack/tf`` between scene updates; links, trails and the arena are in ``world``.
+"""
+
+from __future__ import annotations
+
+import foxglove.messages as fm
+import numpy as np
+
+from formtrack._types import FloatArray
+from formtrack.formats import record as r
+
+#: Points kept in a trail (at the scene's rate, 20 per second: the last 20 s).
+TRAIL_POINTS = 400
+HEIGHT = 0.1  # m, a body's height in the scene
+
+_BODY = fm.Color(r=0.2, g=0.45, b=0.85, a=0.9)
+_LEADER = fm.Color(r=0.85, g=0.3, b=0.2, a=0.9)
+_LINK = fm.Color(r=0.3, g=0.3, b=0.3, a=0.8)
+_TRAIL = fm.Color(r=0.2, g=0.45, b=0.85, a=0.5)
+_PATH = fm.Color(r=0.1, g=0.6, b=0.2, a=0.8)
+_DESIRED = fm.Color(r=0.95, g=0.7, b=0.1, a=0.9)
+_ARENA = fm.Color(r=0.5, g=0.5, b=0.5, a=1.0)
+
+
+def _identity(z: float = 0.0) -> fm.Pose:
+    return fm.Pose(
+        position=fm.Vector3(x=0.0, y=0.0, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)
+    )
+
+
+def _line(
+    kind: fm.LinePrimitiveLineType, xy: FloatArray, color: fm.Color, thickness: float = 0.01
+) -> fm.LinePrimitive:
+    keep = np.isfinite(xy).all(axis=1)
+    points = [fm.Point3(x=x, y=y, z=0.0) for x, y in xy[keep].tolist()]
+    return fm.LinePrimitive(
+        type=kind, pose=_identity(), thickness=thickness, points=points, color=color
+    )
+
+
+def _body(run: r.RunData, i: int, stamp: fm.Timestamp) -> fm.SceneEntity:
+    """Robot ``i`` (0-based) in its own frame: a cylinder, a heading arrow, its label."""
+    rad = run.body_radius
+    leader = run.parents is not None and int(run.parents[i]) < 0
+    color = _LEADER if leader else _BODY
+    arrows = []
+    if run.unicycle:
+        arrows.append(
+            fm.ArrowPrimitive(
+                pose=_identity(HEIGHT),
+                shaft_length=rad,
+                shaft_diameter=rad / 5,
+                head_length=rad / 2,
+                head_diameter=rad / 2.5,
+                color=fm.Color(r=1, g=1, b=1, a=1),
+            )
+        )
+    return fm.SceneEntity(
+        timestamp=stamp,
+        frame_id=r.robot_frame(i + 1),
+        id=f"robot_{i + 1}",
+        frame_locked=True,
+        cylinders=[
+            fm.CylinderPrimitive(
+                pose=_identity(HEIGHT / 2),
+                size=fm.Vector3(x=2 * rad, y=2 * rad, z=HEIGHT),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=color,
+            )
+        ],
+        arrows=arrows,
+        texts=[
+            fm.TextPrimitive(
+                pose=_identity(HEIGHT + rad),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=fm.Color(r=0, g=0, b=0, a=1),
+                text=f"R{i + 1}",
+            )
+        ],
+    )
+
+
+def _world(entity_id: str, stamp: fm.Timestamp, **primitives: object) -> fm.SceneEntity:
+    return fm.SceneEntity(timestamp=stamp, frame_id=r.WORLD, id=entity_id, **primitives)  # type: ignore[arg-type]
+
+
+def scene_update(run: r.RunData, k: int) -> fm.SceneUpdate:
+    """The scene at sample ``k``: every entity, replacing the previous update's."""
+    traj = run.trajectory
+    sec, nsec = r.sec_nsec(float(traj.t[k]))
+    stamp = fm.Timestamp(sec, nsec)
+    n = traj.n_robots
+    entities = [_body(run, i, stamp) for i in range(n)]
+    z = traj.outputs[k]
+    marks = [
+        fm.SpherePrimitive(
+            pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0), orientation=fm.Quaternion(w=1.0)),
+            size=fm.Vector3(x=0.04, y=0.04, z=0.04),
+            color=_DESIRED,
+        )
+        for x, y in r.desired_positions(traj)[k].tolist()
+        if np.isfinite(x) and np.isfinite(y)
+    ]
+    entities.append(_world("desired", stamp, spheres=marks))
+    if run.parents is not None:
+        followers = np.flatnonzero(run.parents >= 0)
+        pairs = np.stack([z[followers], z[run.parents[followers]]], axis=1).reshape(-1, 2)
+        kind = fm.LinePrimitiveLineType.LineList
+        entities.append(_world("links", stamp, lines=[_line(kind, pairs, _LINK)]))
+    if run.arena is not None:
+        (x0, y0), (x1, y1) = run.arena
+        box = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        kind = fm.LinePrimitiveLineType.LineLoop
+        entities.append(_world("arena", stamp, lines=[_line(kind, box, _ARENA, 0.02)]))
+    idx = r.scene_samples(traj.t)
+    idx = idx[idx <= k][-TRAIL_POINTS:]
+    strip = fm.LinePrimitiveLineType.LineStrip
+    trails = [_line(strip, traj.states[idx, i, :2], _TRAIL) for i in range(n)]
+    trails.append(_line(strip, traj.reference[idx], _PATH, 0.015))
+    entities.append(_world("trails", stamp, lines=trails))
+    return fm.SceneUpdate(entities=entities)

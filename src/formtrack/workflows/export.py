@@ -1,0 +1,200 @@
+"""``formtrack export``: a run folder (simulated, sampled, live, console, recovered) as an
+MCAP file of Foxglove messages or a ROS 2 bag (docs/formats.md).
+
+The folder's ``trajectory.csv`` is the run; ``scenario.yaml`` (when present) gives the
+formation links, the arena and the robots' size; ``events.jsonl``, ``frames.csv`` and
+``metrics.json`` (when present) go along as events, frame timing and the final metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formtrack._types import FloatArray
+from formtrack.errors import FormtrackError, OutputError
+from formtrack.files import atomic_output, check_writable, claim_folder
+from formtrack.formats import FORMATS, RunData, require, write_mcap, write_rosbag2
+from formtrack.scenario import load_scenario
+from formtrack.scenario.specs import UnicycleRobotsSpec
+from formtrack.workflows.records import (
+    METRICS_FILE,
+    SCENARIO_FILE,
+    TRAJECTORY_FILE,
+    read_trajectory_csv,
+)
+
+__all__ = ["STORAGES", "default_output", "export_run", "read_run"]
+
+#: ``--storage`` of a ROS 2 bag.
+STORAGES = ("mcap", "sqlite3")
+EVENTS_FILE = "events.jsonl"
+FRAMES_FILE = "frames.csv"
+
+
+def default_output(folder: Path, to: str) -> Path:
+    """``RUN_DIR/run.mcap`` or the bag folder ``RUN_DIR/rosbag2``."""
+    return folder / ("run.mcap" if to == "mcap" else "rosbag2")
+
+
+def read_run(folder: Path) -> RunData:
+    """The run in ``folder`` as :class:`~formtrack.formats.RunData`.
+
+    Raises
+    ------
+    FormtrackError
+        No such folder, not a run folder (no ``trajectory.csv``), a ``trajectory.csv`` that
+        does not parse, a ``scenario.yaml`` that does not load or is of another fleet size.
+    """
+    _check_folder(folder)
+    traj = read_trajectory_csv(folder / TRAJECTORY_FILE)
+    name, parents, arena, radius = folder.name, None, None, 0.05
+    if (folder / SCENARIO_FILE).is_file():
+        scenario = load_scenario(folder / SCENARIO_FILE)
+        if scenario.n_robots != traj.n_robots:
+            raise FormtrackError(
+                f"{folder}: {SCENARIO_FILE} has {scenario.n_robots} robots but "
+                f"{TRAJECTORY_FILE} has {traj.n_robots}; export a folder of one run"
+            )
+        name = scenario.name or name
+        parents = scenario.build_formation().parents
+        if scenario.live is not None and scenario.live.safety.arena is not None:
+            (x0, y0), (x1, y1) = scenario.live.safety.arena
+            arena = ((float(x0), float(y0)), (float(x1), float(y1)))
+        if isinstance(scenario.robots, UnicycleRobotsSpec):  # a Create: 1.35 wheel bases across
+            radius = 0.675 * float(scenario.robots.axle_length)
+    return RunData(
+        traj,
+        name=name,
+        parents=parents,
+        arena=arena,
+        body_radius=radius,
+        events=tuple(_events(folder / EVENTS_FILE)),
+        timing=_frames(folder / FRAMES_FILE),
+        metrics=_metrics(folder / METRICS_FILE),
+        metadata={"source": str(folder)},
+    )
+
+
+def _check_folder(folder: Path) -> None:
+    if not folder.is_dir():
+        raise FormtrackError(f"RUN_DIR {folder}: no such folder")
+    if not (folder / TRAJECTORY_FILE).is_file():
+        raise FormtrackError(f"RUN_DIR {folder}: not a run folder (no {TRAJECTORY_FILE})")
+
+
+def _events(path: Path) -> list[dict[str, Any]]:
+    """The objects of ``events.jsonl``; a line that does not parse (the last line of a killed
+    run) is left out."""
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(obj, dict):
+            out.append(obj)
+    return out
+
+
+def _frames(path: Path) -> dict[str, FloatArray] | None:
+    """The columns of ``frames.csv`` (complete rows only), or None."""
+    if not path.is_file():
+        return None
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    if not lines:
+        return None
+    header = lines[0].split(",")
+    rows = []
+    for line in lines[1:]:
+        cells = line.split(",")
+        try:
+            row = [float(c) for c in cells]
+        except ValueError:
+            continue
+        if len(row) == len(header) and math.isfinite(row[header.index("t")]):
+            rows.append(row)
+    if "t" not in header or not rows:
+        return None
+    table = np.array(rows)
+    return {name: table[:, j] for j, name in enumerate(header)}
+
+
+def _metrics(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def export_run(
+    folder: Path,
+    to: str,
+    out: Path | None = None,
+    *,
+    storage: str = "mcap",
+    force: bool = False,
+) -> Path:
+    """Export the run in ``folder`` and return the path written.
+
+    Parameters
+    ----------
+    folder : a run folder (one with ``trajectory.csv``)
+    to : ``"mcap"`` (one file) or ``"rosbag2"`` (a bag folder)
+    out : the output (default :func:`default_output`)
+    storage : a bag's storage, ``"mcap"`` or ``"sqlite3"``
+    force : replace an existing output
+
+    The output appears whole or not at all: it is written under a temporary name beside the
+    target and renamed into place.
+
+    Raises
+    ------
+    FormtrackError
+        A bad ``to`` or ``storage``, a missing extra, a bad folder (see :func:`read_run`),
+        an existing output without ``force``, or an output that cannot be written.
+    """
+    if to not in FORMATS:
+        raise FormtrackError(f"--to must be one of {', '.join(FORMATS)}, got {to!r}")
+    if storage not in STORAGES:
+        raise FormtrackError(f"--storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+    require("foxglove" if to == "mcap" else "rosbags", f"export --to {to}")
+    _check_folder(folder)
+    target = out if out is not None else default_output(folder, to)
+    _refuse_existing(target, to, force)
+    run = read_run(folder)
+    if to == "mcap":
+        with atomic_output(target) as tmp:
+            write_mcap(run, tmp)
+        return target
+    with claim_folder(target, force, what="--out", refusal=_REFUSAL) as stage:
+        # The bag writer names its storage file after its folder and creates that folder
+        # itself: write it under the target's name inside the staging folder, then lift it.
+        inner = stage / Path(os.path.abspath(target)).name
+        write_rosbag2(run, inner, storage)
+        for f in inner.iterdir():
+            f.rename(stage / f.name)
+        inner.rmdir()
+    return target
+
+
+_REFUSAL = "exists; pass --force to replace it"
+
+
+def _refuse_existing(target: Path, to: str, force: bool) -> None:
+    """Refuse, before any work, an output that cannot be written or exists without ``force``."""
+    kind = "file" if to == "mcap" else "folder"
+    check_writable(target, what="--out", kind=kind)
+    exists = target.is_file() or (target.is_dir() and any(target.iterdir()))
+    if exists and not force:
+        raise OutputError(f"--out {target}: {_REFUSAL}")
