@@ -164,7 +164,6 @@ def write_rosbag2(run: r.RunData, path: Path, storage: str = "mcap") -> None:
         ]
         ref = bag.topic("/formtrack/reference", "geometry_msgs/msg/PointStamped")
         path_topic = bag.topic(r.PATH, "nav_msgs/msg/Path", latched=True)
-        events = bag.topic(r.EVENTS, "std_msgs/msg/String")
         t0 = float(traj.t[0])
         whole = [
             _pose(float(t), float(x), float(y), 0.0)
@@ -198,8 +197,10 @@ def write_rosbag2(run: r.RunData, path: Path, storage: str = "mcap") -> None:
             bag.write(tf, t, TFMessage(transforms=transforms))
             mx, my = traj.reference[k].tolist()
             bag.write(ref, t, PointStamped(header=_header(t), point=Point(x=mx, y=my, z=0.0)))
-        for e in run.events:
-            bag.json(events, r.event_time(e, t0), e)
+        if run.events:
+            events = bag.topic(r.EVENTS, "std_msgs/msg/String")
+            for e in run.events:
+                bag.json(events, r.event_time(e, t0), e)
         if run.timing is not None:
             timing = bag.topic(r.TIMING, "std_msgs/msg/String")
             for t, msg in r.timing_messages(run.timing):
