@@ -370,6 +370,31 @@ def test_without_the_formats_extra_the_command_names_it(
         assert err.count("\n") == 1 and "pip install 'formtrack[formats]'" in err and module in err
 
 
+def _panels(node: Any) -> list[str]:
+    return [node] if isinstance(node, str) else _panels(node["first"]) + _panels(node["second"])
+
+
+def test_the_shipped_foxglove_layout_shows_exported_topics(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
+    panels = _panels(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])
+    assert {p.split("!")[0] for p in panels} >= {"3D", "Plot"}
+    written: set[str] = set()
+    for kind in KINDS:
+        written |= set(_mcap(export_run(runs[kind], "mcap", tmp_path / f"{kind}.mcap"))[0])
+    for panel, config in layout["configById"].items():
+        if panel.startswith("3D!"):
+            assert config["followTf"] == "world"
+            assert set(config["topics"]) <= written
+        for series in config.get("paths", []):
+            topic, _, field = series["value"].partition(".")
+            assert topic in written and field.split("[")[0] in record.SCHEMAS[topic]["properties"]
+        if "topicPath" in config:
+            assert config["topicPath"] in written
+
+
 @given(st.floats(0.0, 1e6))
 def test_a_time_splits_into_seconds_and_nanoseconds(t: float) -> None:
     sec, nsec = record.sec_nsec(t)
