@@ -407,3 +407,30 @@ def test_a_heading_survives_its_quaternion(theta: float) -> None:
     x, y, z, w = record.yaw_quaternion(theta)
     assert x == y == 0.0 and math.isclose(z * z + w * w, 1.0, rel_tol=1e-15)
     assert abs(math.remainder(2 * math.atan2(z, w) - theta, 2 * math.pi)) < 1e-13
+
+
+def test_run_mcap_writes_the_run_with_its_velocity_estimates(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    s = _scenario("paper-fig5b", 1.5)
+    result = run_scenario(s, tmp_path / "run", figures=False, mcap=True)
+    traj = result.trajectory
+    assert traj.deltas is not None
+    msgs, schemas = _mcap(result.folder / "run.mcap")
+    estimates = [m for _, m in msgs["/formtrack/estimates"]]
+    assert schemas["/formtrack/estimates"] == "formtrack.VelocityEstimateErrors"
+    assert [t for t, _ in msgs["/formtrack/estimates"]] == _ns(traj)
+    np.testing.assert_array_equal([_json_values(m["dx"]) for m in estimates], traj.deltas[..., 0])
+    np.testing.assert_array_equal([_json_values(m["dy"]) for m in estimates], traj.deltas[..., 1])
+    csv = read_trajectory_csv(result.folder / "trajectory.csv")
+    for i in range(csv.n_robots):
+        xy = [
+            [m.pose.position.x, m.pose.position.y]
+            for _, m in msgs[f"/formtrack/robot_{i + 1}/pose"]
+        ]
+        np.testing.assert_array_equal(xy, csv.states[:, i])
+    assert (
+        main(["run", "paper-fig5a", "--metrics-only", "--mcap", "--out", str(tmp_path / "m")]) == 2
+    )
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--mcap" in err and not (tmp_path / "m").exists()

@@ -16,6 +16,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from formtrack.scenario import load_scenario
     from formtrack.workflows.runs import check_output_folder, run_scenario
 
+    if args.mcap and args.metrics_only:
+        from formtrack.errors import FormtrackError
+
+        raise FormtrackError("--mcap needs the trajectory; it cannot go with --metrics-only")
     scenario = load_scenario(args.scenario)
     if args.out is not None:
         check_output_folder(args.out, args.force)
@@ -37,7 +41,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     try:
         result = run_scenario(
-            scenario, args.out, figures=not args.no_figures, force=args.force, progress=update
+            scenario,
+            args.out,
+            figures=not args.no_figures,
+            force=args.force,
+            progress=update,
+            mcap=args.mcap,
         )
     finally:
         close()
@@ -172,6 +181,11 @@ def add_run_parsers(sub: Any) -> None:
         "--metrics-only",
         action="store_true",
         help="write only metrics.json (no trajectory, no figures): for very large runs",
+    )
+    r.add_argument(
+        "--mcap",
+        action="store_true",
+        help="also write run.mcap (Foxglove; docs/formats.md; the formats extra)",
     )
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.set_defaults(func=_cmd_run)

@@ -11,16 +11,17 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formtrack._types import FloatArray
+from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError, OutputError
 from formtrack.files import atomic_output, check_writable, claim_folder
 from formtrack.formats import FORMATS, RunData, require, write_mcap, write_rosbag2
-from formtrack.scenario import load_scenario
+from formtrack.scenario import Scenario, load_scenario
 from formtrack.scenario.specs import UnicycleRobotsSpec
 from formtrack.workflows.records import (
     METRICS_FILE,
@@ -29,7 +30,7 @@ from formtrack.workflows.records import (
     read_trajectory_csv,
 )
 
-__all__ = ["STORAGES", "default_output", "export_run", "read_run"]
+__all__ = ["STORAGES", "default_output", "export_run", "read_run", "run_data", "write_run_mcap"]
 
 #: ``--storage`` of a ROS 2 bag.
 STORAGES = ("mcap", "sqlite3")
@@ -53,7 +54,7 @@ def read_run(folder: Path) -> RunData:
     """
     _check_folder(folder)
     traj = read_trajectory_csv(folder / TRAJECTORY_FILE)
-    name, parents, arena, radius = folder.name, None, None, 0.05
+    scenario = None
     if (folder / SCENARIO_FILE).is_file():
         scenario = load_scenario(folder / SCENARIO_FILE)
         if scenario.n_robots != traj.n_robots:
@@ -61,6 +62,31 @@ def read_run(folder: Path) -> RunData:
                 f"{folder}: {SCENARIO_FILE} has {scenario.n_robots} robots but "
                 f"{TRAJECTORY_FILE} has {traj.n_robots}; export a folder of one run"
             )
+    return run_data(
+        traj,
+        scenario,
+        name=folder.name,
+        events=tuple(_events(folder / EVENTS_FILE)),
+        timing=_frames(folder / FRAMES_FILE),
+        metrics=_metrics(folder / METRICS_FILE),
+        source=str(folder),
+    )
+
+
+def run_data(
+    traj: Trajectory,
+    scenario: Scenario | None,
+    *,
+    name: str = "",
+    events: tuple[Mapping[str, Any], ...] = (),
+    timing: Mapping[str, FloatArray] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    source: str = "",
+) -> RunData:
+    """``traj`` with what ``scenario`` (of the same fleet) tells an exporter: the formation's
+    parents (its links), the live arena, the robots' size."""
+    parents, arena, radius = None, None, 0.05
+    if scenario is not None:
         name = scenario.name or name
         parents = scenario.build_formation().parents
         if scenario.live is not None and scenario.live.safety.arena is not None:
@@ -74,11 +100,21 @@ def read_run(folder: Path) -> RunData:
         parents=parents,
         arena=arena,
         body_radius=radius,
-        events=tuple(_events(folder / EVENTS_FILE)),
-        timing=_frames(folder / FRAMES_FILE),
-        metrics=_metrics(folder / METRICS_FILE),
-        metadata={"source": str(folder)},
+        events=events,
+        timing=timing,
+        metrics=metrics,
+        metadata={"source": source} if source else {},
     )
+
+
+def write_run_mcap(
+    traj: Trajectory, scenario: Scenario, metrics: Mapping[str, Any], path: Path
+) -> None:
+    """A simulated run's MCAP (``formtrack run --mcap``), from the run in memory: it has the
+    velocity-estimate errors that ``trajectory.csv`` does not keep. Written atomically."""
+    run = run_data(traj, scenario, metrics=metrics)
+    with atomic_output(path) as tmp:
+        write_mcap(run, tmp)
 
 
 def _check_folder(folder: Path) -> None:

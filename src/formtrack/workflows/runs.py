@@ -107,6 +107,7 @@ def run_scenario(
     figures: bool = True,
     force: bool = False,
     progress: Callable[[float], None] | None = None,
+    mcap: bool = False,
 ) -> RunResult:
     """Simulate ``scenario`` and write its run folder.
 
@@ -117,7 +118,12 @@ def run_scenario(
     figures : also write ``figures/`` (workspace, errors, summary PNGs)
     force : replace a non-empty existing folder (the whole folder)
     progress : callback with the simulated time, for a progress bar
+    mcap : also write ``run.mcap`` (:func:`formtrack.workflows.export.write_run_mcap`)
     """
+    if mcap:
+        from formtrack.formats import require
+
+        require("foxglove", "--mcap")
     check_record_size(scenario)
     folder = default_folder(scenario) if folder is None else folder
     with claim_folder(folder, force) as staging:
@@ -136,6 +142,10 @@ def run_scenario(
         }
         write_json(write_per_robot(info, staging), staging / METRICS_FILE)
         atomic_write_text(staging / SCENARIO_FILE, scenario.to_yaml())
+        if mcap:
+            from formtrack.workflows.export import write_run_mcap
+
+            write_run_mcap(traj, scenario, info, staging / "run.mcap")
         if figures:
             from formtrack.plotting.figures import save_run_figures
 
