@@ -434,3 +434,33 @@ def test_run_mcap_writes_the_run_with_its_velocity_estimates(
     )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--mcap" in err and not (tmp_path / "m").exists()
+
+
+def test_a_robot_the_camera_lost_has_no_pose_while_lost(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    folder = tmp_path / "lost"
+    folder.mkdir()
+    lines = (runs["live"] / "trajectory.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    lost = [header.index(c) for c in ("x2", "y2", "theta2", "p2", "q2")]
+    rows = [line.split(",") for line in lines[1:]]
+    for row in rows[5:9]:
+        for j in lost:
+            row[j] = "nan"
+    (folder / "trajectory.csv").write_text(
+        "\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n"
+    )
+    traj = read_trajectory_csv(folder / "trajectory.csv")
+    msgs, _ = _mcap(export_run(folder, "mcap"))
+    seen = [ns for ns, ok in zip(_ns(traj), np.isfinite(traj.states[:, 1, 0]), strict=True) if ok]
+    assert [t for t, _ in msgs["/formtrack/robot_2/pose"]] == seen and len(seen) == len(rows) - 4
+    assert [len(m.poses) for _, m in msgs["/formtrack/robots"]][4:10] == [3, 2, 2, 2, 2, 3]
+    frames = [{f.child_frame_id for f in m.transforms} for _, m in msgs["/formtrack/tf"]]
+    assert "robot_2" not in frames[6] and "robot_2" in frames[9]
+    assert msgs["/formtrack/errors"][6][1]["ex"][1] is not None  # the error is the CSV's
+    with Reader(export_run(folder, "rosbag2")) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/formtrack/robot_2/pose"] == len(seen) and counts[
+        "/formtrack/robot_1/pose"
+    ] == len(rows)

@@ -20,7 +20,7 @@ import numpy as np
 
 from formtrack._types import FloatArray
 from formtrack.formats import record as r
-from formtrack.formats.scene import scene_update
+from formtrack.formats.scene import Scene
 
 __all__ = ["Channels", "write_mcap"]
 
@@ -49,8 +49,12 @@ def _json_channel(topic: str, context: foxglove.Context) -> foxglove.Channel:
     )
 
 
-def _log_json(channel: foxglove.Channel, msg: Mapping[str, Any], t: float) -> None:
-    data = json.dumps(r.clean(msg), allow_nan=False, default=str).encode()
+def _log_json(
+    channel: foxglove.Channel, msg: Mapping[str, Any], t: float, clean: bool = True
+) -> None:
+    """``msg`` as JSON at run time ``t``; ``clean=False`` for a message made JSON-ready (the
+    per-sample ones: plain floats, None for NaN)."""
+    data = json.dumps(r.clean(msg) if clean else msg, allow_nan=False, default=str).encode()
     channel.log(data, log_time=r.nanoseconds(t))
 
 
@@ -99,8 +103,8 @@ class Channels:
             metrics=_json_channel(r.METRICS, ctx),
         )
 
-    def log_sample(self, run: r.RunData, k: int, scene: bool) -> None:
-        """Log sample ``k`` of ``run`` on every per-sample channel (``scene``: the scene too)."""
+    def log_sample(self, run: r.RunData, k: int, scene: Scene | None = None) -> None:
+        """Log sample ``k`` of ``run`` on every per-sample channel (and ``scene``'s update)."""
         traj = run.trajectory
         t = float(traj.t[k])
         ns = r.nanoseconds(t)
@@ -123,15 +127,16 @@ class Channels:
             poses.append(pose)
         self.tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
         self.robots.log(_poses(stamp, poses), log_time=ns)
-        self.desired.log(_poses(stamp, _points(r.desired_positions(traj)[k])), log_time=ns)
+        desired = traj.outputs[k] - traj.errors[k]  # z_i* of eq. (2)
+        self.desired.log(_poses(stamp, _points(desired)), log_time=ns)
         self.path.log(_poses(stamp, _points(traj.reference[k][None])), log_time=ns)
-        _log_json(self.errors, r.error_message(traj, k), t)
-        _log_json(self.commands, r.command_message(traj, k), t)
+        _log_json(self.errors, r.error_message(traj, k), t, clean=False)
+        _log_json(self.commands, r.command_message(traj, k), t, clean=False)
         estimate = r.estimate_message(traj, k)
         if estimate is not None:
-            _log_json(self.estimates, estimate, t)
-        if scene:
-            self.scene.log(scene_update(run, k), log_time=ns)
+            _log_json(self.estimates, estimate, t, clean=False)
+        if scene is not None:
+            self.scene.log(scene.update(k), log_time=ns)
 
     def log_event(self, event: Mapping[str, Any], t: float) -> None:
         """Log one event at run time ``t`` (s)."""
@@ -181,7 +186,8 @@ def write_mcap(run: r.RunData, path: Path) -> None:
         t0 = float(traj.t[0])
         events = sorted(run.events, key=lambda e: r.event_time(e, t0))
         timing = list(r.timing_messages(run.timing)) if run.timing is not None else []
-        scene = set(r.scene_samples(traj.t).tolist())
+        scene = Scene(run)
+        at = set(scene.samples.tolist())
         ev = tm = 0
         for k in range(traj.t.shape[0]):
             t = float(traj.t[k])
@@ -191,7 +197,7 @@ def write_mcap(run: r.RunData, path: Path) -> None:
             while tm < len(timing) and timing[tm][0] <= t:
                 ch.log_timing(timing[tm][1], timing[tm][0])
                 tm += 1
-            ch.log_sample(run, k, k in scene)
+            ch.log_sample(run, k, scene if k in at else None)
         for e in events[ev:]:
             ch.log_event(e, r.event_time(e, t0))
         for t, msg in timing[tm:]:

@@ -255,8 +255,3 @@ def scene_samples(t: FloatArray, rate: float = 20.0) -> IntArray:
     step = max(1, round((1.0 / rate) / float(np.median(np.diff(t)))))
     idx = np.arange(0, t.shape[0], step, dtype=np.int64)
     return idx if idx[-1] == t.shape[0] - 1 else np.append(idx, t.shape[0] - 1)
-
-
-def desired_positions(traj: Trajectory) -> FloatArray:
-    """z_i* = z_i - e_i (eq. (8)), (T, n, 2) in m."""
-    return traj.outputs - traj.errors

@@ -7,6 +7,8 @@ Bodies are entities in the robot frames (``frame_locked``), so they follow the t
 
 from __future__ import annotations
 
+import math
+
 import foxglove.messages as fm
 import numpy as np
 
@@ -91,38 +93,70 @@ def _world(entity_id: str, stamp: fm.Timestamp, **primitives: object) -> fm.Scen
     return fm.SceneEntity(timestamp=stamp, frame_id=r.WORLD, id=entity_id, **primitives)  # type: ignore[arg-type]
 
 
-def scene_update(run: r.RunData, k: int) -> fm.SceneUpdate:
-    """The scene at sample ``k``: every entity, replacing the previous update's."""
-    traj = run.trajectory
-    sec, nsec = r.sec_nsec(float(traj.t[k]))
-    stamp = fm.Timestamp(sec, nsec)
-    n = traj.n_robots
-    entities = [_body(run, i, stamp) for i in range(n)]
-    z = traj.outputs[k]
-    marks = [
-        fm.SpherePrimitive(
-            pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0), orientation=fm.Quaternion(w=1.0)),
-            size=fm.Vector3(x=0.04, y=0.04, z=0.04),
-            color=_DESIRED,
-        )
-        for x, y in r.desired_positions(traj)[k].tolist()
-        if np.isfinite(x) and np.isfinite(y)
+class Scene:
+    """The scene updates of one run: :meth:`update` at the samples of
+    :func:`~formtrack.formats.record.scene_samples`, trails built from points made once."""
+
+    def __init__(self, run: r.RunData):
+        self.run = run
+        traj = run.trajectory
+        self.samples = r.scene_samples(traj.t)
+        tracks = [traj.states[self.samples, i, :2] for i in range(traj.n_robots)]
+        tracks.append(traj.reference[self.samples])
+        self._tracks = [_point_list(xy) for xy in tracks]
+
+    def update(self, k: int) -> fm.SceneUpdate:
+        """The scene at sample ``k``: every entity, replacing the previous update's."""
+        run = self.run
+        traj = run.trajectory
+        sec, nsec = r.sec_nsec(float(traj.t[k]))
+        stamp = fm.Timestamp(sec, nsec)
+        entities = [_body(run, i, stamp) for i in range(traj.n_robots)]
+        z = traj.outputs[k]
+        desired = z - traj.errors[k]
+        marks = [
+            fm.SpherePrimitive(
+                pose=fm.Pose(
+                    position=fm.Vector3(x=x, y=y, z=0.0), orientation=fm.Quaternion(w=1.0)
+                ),
+                size=fm.Vector3(x=0.04, y=0.04, z=0.04),
+                color=_DESIRED,
+            )
+            for x, y in desired[np.isfinite(desired).all(axis=1)].tolist()
+        ]
+        entities.append(_world("desired", stamp, spheres=marks))
+        if run.parents is not None:
+            followers = np.flatnonzero(run.parents >= 0)
+            pairs = np.stack([z[followers], z[run.parents[followers]]], axis=1)
+            ok = np.isfinite(pairs).all(axis=(1, 2))
+            kind = fm.LinePrimitiveLineType.LineList
+            line = _line(kind, pairs[ok].reshape(-1, 2), _LINK)
+            entities.append(_world("links", stamp, lines=[line]))
+        if run.arena is not None:
+            (x0, y0), (x1, y1) = run.arena
+            box = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+            kind = fm.LinePrimitiveLineType.LineLoop
+            entities.append(_world("arena", stamp, lines=[_line(kind, box, _ARENA, 0.02)]))
+        end = int(np.searchsorted(self.samples, k, side="right"))
+        begin = max(0, end - TRAIL_POINTS)
+        strip = fm.LinePrimitiveLineType.LineStrip
+        trails = [
+            fm.LinePrimitive(
+                type=strip,
+                pose=_identity(),
+                thickness=0.015 if j == len(self._tracks) - 1 else 0.01,
+                points=[p for p in track[begin:end] if p is not None],
+                color=_PATH if j == len(self._tracks) - 1 else _TRAIL,
+            )
+            for j, track in enumerate(self._tracks)
+        ]
+        entities.append(_world("trails", stamp, lines=trails))
+        return fm.SceneUpdate(entities=entities)
+
+
+def _point_list(xy: FloatArray) -> list[fm.Point3 | None]:
+    """A point per row of ``xy (k, 2)``, None for a row with NaN."""
+    return [
+        fm.Point3(x=x, y=y, z=0.0) if math.isfinite(x) and math.isfinite(y) else None
+        for x, y in xy.tolist()
     ]
-    entities.append(_world("desired", stamp, spheres=marks))
-    if run.parents is not None:
-        followers = np.flatnonzero(run.parents >= 0)
-        pairs = np.stack([z[followers], z[run.parents[followers]]], axis=1).reshape(-1, 2)
-        kind = fm.LinePrimitiveLineType.LineList
-        entities.append(_world("links", stamp, lines=[_line(kind, pairs, _LINK)]))
-    if run.arena is not None:
-        (x0, y0), (x1, y1) = run.arena
-        box = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-        kind = fm.LinePrimitiveLineType.LineLoop
-        entities.append(_world("arena", stamp, lines=[_line(kind, box, _ARENA, 0.02)]))
-    idx = r.scene_samples(traj.t)
-    idx = idx[idx <= k][-TRAIL_POINTS:]
-    strip = fm.LinePrimitiveLineType.LineStrip
-    trails = [_line(strip, traj.states[idx, i, :2], _TRAIL) for i in range(n)]
-    trails.append(_line(strip, traj.reference[idx], _PATH, 0.015))
-    entities.append(_world("trails", stamp, lines=trails))
-    return fm.SceneUpdate(entities=entities)
