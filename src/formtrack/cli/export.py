@@ -8,6 +8,24 @@ from pathlib import Path
 from typing import Any
 
 
+def foxglove_address(text: str) -> tuple[str, int]:
+    """argparse type of ``--foxglove [HOST:]PORT``: loopback (127.0.0.1) unless a host is
+    given; port 0 takes any free port."""
+    host, sep, port_text = text.rpartition(":")
+    host = host.strip("[]") if sep else "127.0.0.1"
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be [HOST:]PORT, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"the port must be 0-65535, got {port}")
+    if sep and not host:
+        raise argparse.ArgumentTypeError(
+            f"must be [HOST:]PORT with a host before ':', got {text!r}"
+        )
+    return host, port
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from formtrack.workflows.export import export_run
 

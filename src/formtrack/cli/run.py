@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack.cli._common import positive, progress_bar
+from formtrack.cli.export import foxglove_address
 
 DEFAULT_SCENARIO = "paper-fig5a"
 
@@ -16,10 +17,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from formtrack.scenario import load_scenario
     from formtrack.workflows.runs import check_output_folder, run_scenario
 
-    if args.mcap and args.metrics_only:
-        from formtrack.errors import FormtrackError
+    for flag, given in (("--mcap", args.mcap), ("--foxglove", args.foxglove is not None)):
+        if given and args.metrics_only:
+            from formtrack.errors import FormtrackError
 
-        raise FormtrackError("--mcap needs the trajectory; it cannot go with --metrics-only")
+            raise FormtrackError(f"{flag} needs the trajectory; it cannot go with --metrics-only")
+    if args.foxglove is not None:
+        from formtrack.formats import require
+
+        require("foxglove", "--foxglove")
     scenario = load_scenario(args.scenario)
     if args.out is not None:
         check_output_folder(args.out, args.force)
@@ -52,7 +58,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
         close()
     if not args.quiet:
         print(_summary(result))
+    if args.foxglove is not None:
+        host, port = args.foxglove
+        _play(result, host, port, args.speed)
     return 0
+
+
+def _play(result: Any, host: str, port: int, speed: float) -> None:
+    """Play the run to Foxglove (``--foxglove``), telling on stderr where to connect."""
+    import sys
+
+    from formtrack.workflows.export import run_data, stream_run
+
+    def announce(url: str) -> None:
+        print(
+            f"formtrack: Foxglove: open {url} (plays once a client subscribes; Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    run = run_data(result.trajectory, result.scenario, metrics=result.metrics.to_dict())
+    stream_run(run, host, port, speed, announce)
 
 
 def _summary(result: Any) -> str:
@@ -186,6 +212,16 @@ def add_run_parsers(sub: Any) -> None:
         "--mcap",
         action="store_true",
         help="also write run.mcap (Foxglove; docs/formats.md; the formats extra)",
+    )
+    r.add_argument(
+        "--foxglove",
+        type=foxglove_address,
+        default=None,
+        metavar="[HOST:]PORT",
+        help="then play the run to Foxglove over a WebSocket server (loopback unless HOST)",
+    )
+    r.add_argument(
+        "--speed", type=positive, default=1.0, help="--foxglove: times real time (default 1)"
     )
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.set_defaults(func=_cmd_run)

@@ -5,7 +5,8 @@ ROS 2 bag of standard ROS messages (docs/formats.md lists every topic).
   messages and their schemas; numpy only;
 * :mod:`.mcap_file`: :func:`write_mcap`, with the Foxglove SDK (``foxglove-sdk``);
 * :mod:`.scene`: the 3D scene (bodies, links, arena, trails) as Foxglove ``SceneUpdate``;
-* :mod:`.rosbag`: :func:`write_rosbag2`, with ``rosbags``.
+* :mod:`.rosbag`: :func:`write_rosbag2`, with ``rosbags``;
+* :mod:`.stream`: a run played live to Foxglove over the SDK's WebSocket server.
 
 This is the only package that imports ``foxglove``, ``mcap`` and ``rosbags`` (the
 ``formats`` extra), each on use: :func:`write_mcap` and :func:`write_rosbag2` say in one

@@ -8,7 +8,7 @@ sink of that context. Log times are the run's sample times (ns since the run's s
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,7 @@ from formtrack._types import FloatArray
 from formtrack.formats import record as r
 from formtrack.formats.scene import Scene
 
-__all__ = ["Channels", "write_mcap"]
+__all__ = ["Channels", "log_run", "write_mcap"]
 
 
 def _timestamp(t: float) -> fm.Timestamp:
@@ -172,37 +172,47 @@ def _poses(stamp: fm.Timestamp, poses: list[fm.Pose]) -> fm.PosesInFrame:
     return fm.PosesInFrame(timestamp=stamp, frame_id=r.WORLD, poses=poses)
 
 
+def log_run(
+    channels: Channels, run: r.RunData, pace: Callable[[float], None] | None = None
+) -> None:
+    """Log all of ``run`` on ``channels`` in time order: events and frame timings between the
+    samples they fall among, the metrics at the last sample time. ``pace(t)`` is called
+    before the messages of run time ``t`` (s) are logged (a player waits there)."""
+    traj = run.trajectory
+    t0 = float(traj.t[0])
+    events = sorted(run.events, key=lambda e: r.event_time(e, t0))
+    timing = list(r.timing_messages(run.timing)) if run.timing is not None else []
+    scene = Scene(run)
+    at = set(scene.samples.tolist())
+    ev = tm = 0
+    for k in range(traj.t.shape[0]):
+        t = float(traj.t[k])
+        if pace is not None:
+            pace(t)
+        while ev < len(events) and r.event_time(events[ev], t0) <= t:
+            channels.log_event(events[ev], r.event_time(events[ev], t0))
+            ev += 1
+        while tm < len(timing) and timing[tm][0] <= t:
+            channels.log_timing(timing[tm][1], timing[tm][0])
+            tm += 1
+        channels.log_sample(run, k, scene if k in at else None)
+    for e in events[ev:]:
+        channels.log_event(e, r.event_time(e, t0))
+    for t, msg in timing[tm:]:
+        channels.log_timing(msg, t)
+    if run.metrics is not None:
+        channels.log_metrics(run.metrics, max(traj.t_final, t0))
+
+
 def write_mcap(run: r.RunData, path: Path) -> None:
     """Write ``run`` to the MCAP file ``path`` (created or replaced: give a temporary name,
-    see :func:`formtrack.files.atomic_output`). Messages go in time order: events and frame
-    timings between the samples they fall among, the metrics at the last sample time."""
+    see :func:`formtrack.files.atomic_output`), messages in time order (:func:`log_run`)."""
     traj = run.trajectory
     ctx = foxglove.Context()
     writer = foxglove.open_mcap(path, allow_overwrite=True, context=ctx)
     try:
-        ch = Channels.open(ctx, traj.n_robots, run.unicycle)
         meta = {"name": run.name, "robots": str(traj.n_robots), **run.metadata}
         writer.write_metadata("formtrack", {k: str(v) for k, v in meta.items()})
-        t0 = float(traj.t[0])
-        events = sorted(run.events, key=lambda e: r.event_time(e, t0))
-        timing = list(r.timing_messages(run.timing)) if run.timing is not None else []
-        scene = Scene(run)
-        at = set(scene.samples.tolist())
-        ev = tm = 0
-        for k in range(traj.t.shape[0]):
-            t = float(traj.t[k])
-            while ev < len(events) and r.event_time(events[ev], t0) <= t:
-                ch.log_event(events[ev], r.event_time(events[ev], t0))
-                ev += 1
-            while tm < len(timing) and timing[tm][0] <= t:
-                ch.log_timing(timing[tm][1], timing[tm][0])
-                tm += 1
-            ch.log_sample(run, k, scene if k in at else None)
-        for e in events[ev:]:
-            ch.log_event(e, r.event_time(e, t0))
-        for t, msg in timing[tm:]:
-            ch.log_timing(msg, t)
-        if run.metrics is not None:
-            ch.log_metrics(run.metrics, max(traj.t_final, t0))
+        log_run(Channels.open(ctx, traj.n_robots, run.unicycle), run)
     finally:
         writer.close()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,15 @@ from formtrack.workflows.records import (
     read_trajectory_csv,
 )
 
-__all__ = ["STORAGES", "default_output", "export_run", "read_run", "run_data", "write_run_mcap"]
+__all__ = [
+    "STORAGES",
+    "default_output",
+    "export_run",
+    "read_run",
+    "run_data",
+    "stream_run",
+    "write_run_mcap",
+]
 
 #: ``--storage`` of a ROS 2 bag.
 STORAGES = ("mcap", "sqlite3")
@@ -234,3 +242,31 @@ def _refuse_existing(target: Path, to: str, force: bool) -> None:
     exists = target.is_file() or (target.is_dir() and any(target.iterdir()))
     if exists and not force:
         raise OutputError(f"--out {target}: {_REFUSAL}")
+
+
+def stream_run(
+    run: RunData,
+    host: str,
+    port: int,
+    speed: float = 1.0,
+    announce: Callable[[str], None] | None = None,
+) -> None:
+    """Play ``run`` to Foxglove over a WebSocket server on ``host:port``, in real time times
+    ``speed``, once a client subscribes (``announce(url)`` is told where to connect); the
+    server stops when the run has been played (``formtrack run --foxglove``).
+
+    Raises
+    ------
+    FormtrackError
+        The formats extra is missing, or the address cannot be listened on.
+    """
+    require("foxglove", "--foxglove")
+    from formtrack.formats.stream import play, serve
+
+    view = serve(run.trajectory.n_robots, run.unicycle, host, port)
+    try:
+        if announce is not None:
+            announce(view.url)
+        play(run, view, speed)
+    finally:
+        view.stop()
