@@ -131,7 +131,7 @@ def test_the_mcap_file_holds_every_sample_exactly(
     kind: str, runs: dict[str, Path], tmp_path: Path
 ) -> None:
     folder = runs[kind]
-    out = export_run(folder, "mcap", tmp_path / "run.mcap")
+    out = export_run(folder, "mcap", tmp_path / "new" / "run.mcap")  # its folder made
     traj = read_trajectory_csv(folder / "trajectory.csv")
     T, n = traj.t.shape[0], traj.n_robots
     unicycle = traj.states.shape[-1] == 3

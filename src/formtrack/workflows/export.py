@@ -19,7 +19,7 @@ import numpy as np
 
 from formtrack._types import FloatArray, Trajectory
 from formtrack.errors import FormtrackError, OutputError
-from formtrack.files import atomic_output, check_writable, claim_folder
+from formtrack.files import atomic_output, check_writable, claim_folder, os_error_line
 from formtrack.formats import FORMATS, RunData, require, write_mcap, write_rosbag2
 from formtrack.scenario import Scenario, load_scenario
 from formtrack.scenario.specs import UnicycleRobotsSpec
@@ -218,6 +218,10 @@ def export_run(
     _refuse_existing(target, to, force)
     run = read_run(folder)
     if to == "mcap":
+        try:  # as a bag's folder, the file's folder is made when missing
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"--out {os_error_line(target.parent, exc)}") from None
         with atomic_output(target) as tmp:
             write_mcap(run, tmp)
         return target
