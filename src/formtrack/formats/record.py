@@ -66,6 +66,7 @@ class RunData:
     events : the run's events (``events.jsonl`` objects, each with a time ``t`` in s or None)
     timing : columns of ``frames.csv`` (each (K,), ``t`` in s, durations in ms) or None
     metrics : ``metrics.json`` or None (written once, at the last sample time)
+    metadata : strings for the MCAP file's ``formtrack`` metadata record (``source``: the folder)
     """
 
     trajectory: Trajectory

@@ -14,6 +14,7 @@ times are the run's sample times (since the run's start).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,52 +31,28 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
-from rosbags.typesys.stores.ros2_jazzy import (
-    builtin_interfaces__msg__Time as Time,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Point as Point,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__PointStamped as PointStamped,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Pose as Pose,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__PoseStamped as PoseStamped,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Quaternion as Quaternion,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Transform as Transform,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__TransformStamped as TransformStamped,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Twist as Twist,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    geometry_msgs__msg__Vector3 as Vector3,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    nav_msgs__msg__Path as PathMsg,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    std_msgs__msg__Header as Header,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    std_msgs__msg__String as String,
-)
-from rosbags.typesys.stores.ros2_jazzy import (
-    tf2_msgs__msg__TFMessage as TFMessage,
-)
+from rosbags.typesys.stores import ros2_jazzy as ros
 
+from formtrack._types import FloatArray
 from formtrack.formats import record as r
 
 __all__ = ["STORAGES", "write_rosbag2"]
+
+# The ROS 2 (Jazzy) message classes, by their ROS names.
+Time = ros.builtin_interfaces__msg__Time
+Point = ros.geometry_msgs__msg__Point
+PointStamped = ros.geometry_msgs__msg__PointStamped
+Pose = ros.geometry_msgs__msg__Pose
+PoseStamped = ros.geometry_msgs__msg__PoseStamped
+Quaternion = ros.geometry_msgs__msg__Quaternion
+Transform = ros.geometry_msgs__msg__Transform
+TransformStamped = ros.geometry_msgs__msg__TransformStamped
+Twist = ros.geometry_msgs__msg__Twist
+Vector3 = ros.geometry_msgs__msg__Vector3
+PathMsg = ros.nav_msgs__msg__Path
+Header = ros.std_msgs__msg__Header
+String = ros.std_msgs__msg__String
+TFMessage = ros.tf2_msgs__msg__TFMessage
 
 #: ``--storage`` names and the rosbags plugins.
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -121,6 +98,19 @@ def _transform(t: float, child: str, x: float, y: float, theta: float) -> Transf
         child_frame_id=child,
         transform=Transform(translation=Vector3(x=x, y=y, z=0.0), rotation=_quaternion(theta)),
     )
+
+
+def _point(t: float, xy: FloatArray) -> PointStamped:
+    x, y = xy.tolist()
+    return PointStamped(header=_header(t), point=Point(x=x, y=y, z=0.0))
+
+
+def _twist(command: FloatArray, unicycle: bool) -> Twist:
+    """``[v, w]`` as linear.x, angular.z; a point robot's ``[ux, uy]`` as linear.x, y."""
+    a, b = command[:2].tolist()
+    if unicycle:
+        return Twist(linear=Vector3(x=a, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=b))
+    return Twist(linear=Vector3(x=a, y=b, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0))
 
 
 class _Bag:
@@ -175,28 +165,18 @@ def write_rosbag2(run: r.RunData, path: Path, storage: str = "mcap") -> None:
             t = float(traj.t[k])
             transforms = []
             for i in range(n):
-                x, y, th = (
-                    float(traj.states[k, i, 0]),
-                    float(traj.states[k, i, 1]),
-                    float(theta[k, i]),
-                )
-                if np.isfinite([x, y, th]).all():
+                x, y = traj.states[k, i, :2].tolist()
+                th = float(theta[k, i])
+                if math.isfinite(x) and math.isfinite(y) and math.isfinite(th):
                     bag.write(pose[i], t, _pose(t, x, y, th))
                     transforms.append(_transform(t, r.robot_frame(i + 1), x, y, th))
                     if run.unicycle:
                         p, q = traj.outputs[k, i].tolist()
                         transforms.append(_transform(t, r.alpha_frame(i + 1), p, q, th))
-                c0, c1 = traj.commands[k, i, :2].tolist()
-                linear = Vector3(x=c0, y=0.0 if run.unicycle else c1, z=0.0)
-                angular = Vector3(x=0.0, y=0.0, z=c1 if run.unicycle else 0.0)
-                bag.write(cmd[i], t, Twist(linear=linear, angular=angular))
-                ex, ey = traj.errors[k, i].tolist()
-                bag.write(
-                    err[i], t, PointStamped(header=_header(t), point=Point(x=ex, y=ey, z=0.0))
-                )
+                bag.write(cmd[i], t, _twist(traj.commands[k, i], run.unicycle))
+                bag.write(err[i], t, _point(t, traj.errors[k, i]))
             bag.write(tf, t, TFMessage(transforms=transforms))
-            mx, my = traj.reference[k].tolist()
-            bag.write(ref, t, PointStamped(header=_header(t), point=Point(x=mx, y=my, z=0.0)))
+            bag.write(ref, t, _point(t, traj.reference[k]))
         if run.events:
             events = bag.topic(r.EVENTS, "std_msgs/msg/String")
             for e in run.events:
