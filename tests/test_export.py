@@ -459,6 +459,26 @@ def test_a_robot_the_camera_lost_has_no_pose_while_lost(
     frames = [{f.child_frame_id for f in m.transforms} for _, m in msgs["/formtrack/tf"]]
     assert "robot_2" not in frames[6] and "robot_2" in frames[9]
     assert msgs["/formtrack/errors"][6][1]["ex"][1] is not None  # the error is the CSV's
+    # the camera's marks of a frame are drawn at that frame (detections.csv: 6 decimals)
+    assert not any(e.id == "marks" for _, m in msgs["/formtrack/scene"] for e in m.entities)
+    k = int(record.scene_samples(traj.t)[3])
+    marks = [
+        [traj.t[k], 1.25, -0.5, 0.06],
+        [traj.t[k], 0.75, 2.0, 0.05],
+        [traj.t[k + 1], 9.0, 9.0, 0.06],
+    ]
+    found = [f"{t:.6f},0,0,{x},{y},{d}" for t, x, y, d in marks]
+    text = "\n".join(["t,u,v,x,y,diameter", *found, "0.5,1,2"])  # a cut last line too
+    (folder / "detections.csv").write_text(text + "\n")
+    scene = [m for _, m in _mcap(export_run(folder, "mcap", force=True))[0]["/formtrack/scene"]]
+    drawn = [
+        [(s.pose.position.x, s.pose.position.y, s.size.x) for s in e.spheres]
+        for m in scene
+        for e in m.entities
+        if e.id == "marks"
+    ]
+    assert drawn[3] == [(1.25, -0.5, 0.06), (0.75, 2.0, 0.05)]
+    assert all(d == [] for j, d in enumerate(drawn) if j != 3)
     with Reader(export_run(folder, "rosbag2")) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts["/formtrack/robot_2/pose"] == len(seen) and counts[

@@ -66,6 +66,8 @@ class RunData:
     events : the run's events (``events.jsonl`` objects, each with a time ``t`` in s or None)
     timing : columns of ``frames.csv`` (each (K,), ``t`` in s, durations in ms) or None
     metrics : ``metrics.json`` or None (written once, at the last sample time)
+    marks : (K, 4) float array or None
+        The camera's marks (``detections.csv``): rows ``t, x, y, diameter`` (s, m, m, m).
     metadata : strings for the MCAP file's ``formtrack`` metadata record (``source``: the folder)
     """
 
@@ -77,6 +79,7 @@ class RunData:
     events: tuple[Mapping[str, Any], ...] = ()
     timing: Mapping[str, FloatArray] | None = None
     metrics: Mapping[str, Any] | None = None
+    marks: FloatArray | None = None
     metadata: Mapping[str, str] = field(default_factory=dict)
 
     @property

@@ -1,5 +1,5 @@
-"""The 3D scene of a run (Foxglove ``SceneUpdate``): robot bodies, their controlled points,
-the formation links, the arena, trails of the robots and of m(t).
+"""The 3D scene of a run (Foxglove ``SceneUpdate``): robot bodies, the desired positions,
+the formation links, the camera's marks, the arena, trails of the robots and of m(t).
 
 Bodies are entities in the robot frames (``frame_locked``), so they follow the transforms on
 ``/formtrack/tf`` between scene updates; links, trails and the arena are in ``world``.
@@ -26,6 +26,8 @@ _TRAIL = fm.Color(r=0.2, g=0.45, b=0.85, a=0.5)
 _PATH = fm.Color(r=0.1, g=0.6, b=0.2, a=0.8)
 _DESIRED = fm.Color(r=0.95, g=0.7, b=0.1, a=0.9)
 _ARENA = fm.Color(r=0.5, g=0.5, b=0.5, a=1.0)
+_MARK = fm.Color(r=1.0, g=1.0, b=1.0, a=1.0)
+MARK_TIME_TOLERANCE = 5e-7  # s: detections.csv writes its times with 6 decimals
 
 
 def _identity(z: float = 0.0) -> fm.Pose:
@@ -104,6 +106,8 @@ class Scene:
         tracks = [traj.states[self.samples, i, :2] for i in range(traj.n_robots)]
         tracks.append(traj.reference[self.samples])
         self._tracks = [_point_list(xy) for xy in tracks]
+        marks = run.marks if run.marks is not None else np.zeros((0, 4))
+        self._marks = marks[np.argsort(marks[:, 0], kind="stable")]
 
     def update(self, k: int) -> fm.SceneUpdate:
         """The scene at sample ``k``: every entity, replacing the previous update's."""
@@ -132,6 +136,8 @@ class Scene:
             kind = fm.LinePrimitiveLineType.LineList
             line = _line(kind, pairs[ok].reshape(-1, 2), _LINK)
             entities.append(_world("links", stamp, lines=[line]))
+        if self._marks.shape[0]:
+            entities.append(_world("marks", stamp, spheres=self._marks_at(float(traj.t[k]))))
         if run.arena is not None:
             (x0, y0), (x1, y1) = run.arena
             box = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
@@ -152,6 +158,22 @@ class Scene:
         ]
         entities.append(_world("trails", stamp, lines=trails))
         return fm.SceneUpdate(entities=entities)
+
+    def _marks_at(self, t: float) -> list[fm.SpherePrimitive]:
+        """The marks the camera measured in the frame at ``t`` (their file keeps 6 decimals)."""
+        times = self._marks[:, 0]
+        lo, hi = np.searchsorted(times, [t - MARK_TIME_TOLERANCE, t + MARK_TIME_TOLERANCE])
+        return [
+            fm.SpherePrimitive(
+                pose=fm.Pose(
+                    position=fm.Vector3(x=x, y=y, z=0.0), orientation=fm.Quaternion(w=1.0)
+                ),
+                size=fm.Vector3(x=d, y=d, z=0.005),
+                color=_MARK,
+            )
+            for _, x, y, d in self._marks[lo:hi].tolist()
+            if math.isfinite(x) and math.isfinite(y) and math.isfinite(d)
+        ]
 
 
 def _point_list(xy: FloatArray) -> list[fm.Point3 | None]:

@@ -2,8 +2,9 @@
 MCAP file of Foxglove messages or a ROS 2 bag (docs/formats.md).
 
 The folder's ``trajectory.csv`` is the run; ``scenario.yaml`` (when present) gives the
-formation links, the arena and the robots' size; ``events.jsonl``, ``frames.csv`` and
-``metrics.json`` (when present) go along as events, frame timing and the final metrics.
+formation links, the arena and the robots' size; ``events.jsonl``, ``frames.csv``,
+``metrics.json`` and ``detections.csv`` (when present) go along as events, frame timing, the
+final metrics and the camera's marks.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ __all__ = [
 STORAGES = ("mcap", "sqlite3")
 EVENTS_FILE = "events.jsonl"
 FRAMES_FILE = "frames.csv"
+DETECTIONS_FILE = "detections.csv"
 
 
 def default_output(folder: Path, to: str) -> Path:
@@ -77,6 +79,7 @@ def read_run(folder: Path) -> RunData:
         events=tuple(_events(folder / EVENTS_FILE)),
         timing=_frames(folder / FRAMES_FILE),
         metrics=_metrics(folder / METRICS_FILE),
+        marks=_marks(folder / DETECTIONS_FILE),
         source=str(folder),
     )
 
@@ -89,6 +92,7 @@ def run_data(
     events: tuple[Mapping[str, Any], ...] = (),
     timing: Mapping[str, FloatArray] | None = None,
     metrics: Mapping[str, Any] | None = None,
+    marks: FloatArray | None = None,
     source: str = "",
 ) -> RunData:
     """``traj`` with what ``scenario`` (of the same fleet) tells an exporter: the formation's
@@ -111,6 +115,7 @@ def run_data(
         events=events,
         timing=timing,
         metrics=metrics,
+        marks=marks,
         metadata={"source": source} if source else {},
     )
 
@@ -148,8 +153,17 @@ def _events(path: Path) -> list[dict[str, Any]]:
     return out
 
 
+def _marks(path: Path) -> FloatArray | None:
+    """``t, x, y, diameter`` of every mark in ``detections.csv`` (K, 4), or None."""
+    table = _frames(path)
+    if table is None or not {"x", "y", "diameter"} <= table.keys():
+        return None
+    return np.stack([table[c] for c in ("t", "x", "y", "diameter")], axis=1)
+
+
 def _frames(path: Path) -> dict[str, FloatArray] | None:
-    """The columns of ``frames.csv`` (complete rows only), or None."""
+    """The columns of a live log's CSV file (``frames.csv``, ``detections.csv``; complete
+    rows only), or None."""
     if not path.is_file():
         return None
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
