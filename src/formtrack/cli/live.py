@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from formtrack.cli._common import Parser, positive, priority_level, run_command
+from formtrack.cli.agents import add_decentralised_options, refuse_decentralised_options
 from formtrack.errors import FormtrackError
 from formtrack.workflows.live import write_live_run
 
@@ -42,6 +43,11 @@ def _new_folder(out: Path | None, name: str) -> Path:
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
+    if args.decentralised:
+        from formtrack.cli.agents import run_decentralised
+
+        return run_decentralised(args)
+    refuse_decentralised_options(args)
     from formtrack.runtime.process import StartInterrupted, StopRequest, stop_on_signals
 
     # The stop signals are handled from the very start: one that arrives while the run is
@@ -337,6 +343,7 @@ def add_live_parsers(sub: Any) -> None:
         "an rtprio limit)",
     )
     lv.add_argument("--quiet", action="store_true")
+    add_decentralised_options(lv)
     lv.set_defaults(func=_cmd_live)
 
     rc = sub.add_parser(
