@@ -151,7 +151,9 @@ class Channels:
         _log_json(self.metrics, metrics, t)
 
 
-def _transform(stamp: fm.Timestamp, child: str, x: float, y: float, theta: float) -> Any:
+def _transform(
+    stamp: fm.Timestamp, child: str, x: float, y: float, theta: float
+) -> fm.FrameTransform:
     qx, qy, qz, qw = r.yaw_quaternion(theta)
     return fm.FrameTransform(
         timestamp=stamp,
