@@ -59,6 +59,11 @@ class TimedSession(SimSession):
             shape(t)
 
         self.path.advance = advance  # type: ignore[method-assign]
+        self.arrived: list[tuple[tuple[float, float], float]] = []
+
+    def target(self, x: float, y: float) -> None:
+        self.arrived.append(((x, y), time.time()))
+        super().target(x, y)
 
     def _publish(self, smp: Sample) -> None:
         super()._publish(smp)  # the sample's command exists: it was computed in run.sample()
@@ -69,27 +74,43 @@ class TimedSession(SimSession):
                 self.used.append((cmd.value, time.time()))  # type: ignore[attr-defined]
 
 
-def input_to_command(seconds: float) -> dict[str, Any]:
-    from playwright.sync_api import sync_playwright
-
+def serve_timed(out: Path, priority: int | None = None) -> None:
+    """The console of a TimedSession in this process (a child of the benchmark, so that the
+    browser's driver shares no interpreter with it); at its end, the inputs' use times go to
+    ``out`` as JSON."""
+    prefer_the_loop()  # as formtrack console does
     data = ft.load_scenario("operator-points").to_dict()
     data["simulation"] |= {"dt": 0.005, "t_final": 60.0}
     data["path"] |= {"max_speed": 1.0, "max_accel": 5.0}
     scenario = ft.load_scenario(data)
     with tempfile.TemporaryDirectory() as tmp:
-        session = TimedSession(scenario, Path(tmp) / "run", None, 1.0)
+        session = TimedSession(scenario, Path(tmp) / "run", None, 1.0, priority=priority)
         loop = threading.Thread(target=session.run_loop, daemon=True)
         loop.start()
         server = ConsoleServer(session, "127.0.0.1", 0)
-        up = threading.Event()
-        threading.Thread(
-            target=server.serve, kwargs={"ready": lambda _u: up.set()}, daemon=True
-        ).start()
-        up.wait(30)
+        server.serve(ready=lambda url: print(url, flush=True))
+        loop.join(10)
+    out.write_text(json.dumps({"used": session.used, "arrived": session.arrived}))
+
+
+def input_to_command(seconds: float, priority: int | None = None) -> dict[str, Any]:
+    """Browser event to the command that used it; the simulated robots' loop at an ordinary
+    or a real-time ``priority`` (``formtrack console --priority``)."""
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as tmp:
+        used_file = Path(tmp) / "used.json"
+        proc = subprocess.Popen(
+            [sys.executable, __file__, "--serve-timed", str(used_file)]
+            + ([] if priority is None else ["--priority", str(priority)]),
+            stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert proc.stdout is not None
+        url = proc.stdout.readline().strip()
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
             page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(server.url)
+            page.goto(url)
             page.wait_for_function(FIRST_STATE)
             page.click("#btn-start")
             box = page.locator("#arena").bounding_box()
@@ -105,28 +126,37 @@ def input_to_command(seconds: float) -> dict[str, Any]:
                 page.wait_for_timeout(16)
             page.mouse.up()
             log = page.evaluate("() => window.formtrackConsole.inputLog")
+            page.click("#btn-finish")
+            proc.wait(60)
             browser.close()
-        session.stop("benchmark over")
-        loop.join(10)
-        server.shutdown()
-    used = {tuple(np.round(v, 12)): t for v, t in session.used}
-    lat = []
-    for msg, event_ms, _send_ms in log:
+        times = json.loads(used_file.read_text())
+    used = {tuple(np.round(v, 12)): t for v, t in times["used"]}
+    arrived = {tuple(np.round(v, 12)): t for v, t in times["arrived"]}
+    lat, wire, wait = [], [], []
+    for msg, event_ms, send_ms in log:
         if msg.get("op") != "target":
             continue
         key = (round(msg["x"], 12), round(msg["y"], 12))
         if key in used:
             lat.append((used[key] - event_ms / 1e3) * 1e3)
+            wire.append((arrived[key] - send_ms / 1e3) * 1e3)
+            wait.append((used[key] - arrived[key]) * 1e3)
     a = np.array(lat)
-    page = np.array([send - event for msg, event, send in log if msg.get("op") == "target"])
+    page_ms = np.array([send - event for msg, event, send in log if msg.get("op") == "target"])
     return {
         "inputs": len(log), "matched": int(a.size), "period_ms": 5.0,
         "page_event_to_send_ms": {
-            "p50": float(np.percentile(page, 50)), "p99": float(np.percentile(page, 99)),
+            "p50": float(np.percentile(page_ms, 50)), "p99": float(np.percentile(page_ms, 99)),
         },
+        "send_to_session_ms": _percentiles(wire),
+        "session_to_command_ms": _percentiles(wait),
         "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
         "max_ms": float(a.max()),
     }  # fmt: skip
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99))}
 
 
 def _run(cmd: list[str], cwd: str) -> None:
@@ -177,11 +207,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--serve-timed", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--priority", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.serve_timed is not None:
+        serve_timed(args.serve_timed, args.priority)
+        return
     prefer_the_loop()  # as formtrack console does
     result = {
         "load_average": os.getloadavg(),
         "input_to_command": input_to_command(args.seconds),
+        "input_to_command_realtime": input_to_command(args.seconds, priority=50),
         "live_loop": live_overhead(args.seconds),
         "live_loop_realtime": live_overhead(args.seconds, priority=50),
     }

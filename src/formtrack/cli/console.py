@@ -82,7 +82,7 @@ def add_console_parser(sub: Any) -> None:
         type=priority_level,
         default=None,
         metavar="N",
-        help="emulated or real robots: run the loop at real-time priority N, 1-99 (Linux "
-        "SCHED_FIFO; needs root or an rtprio limit)",
+        help="run the loop at real-time priority N, 1-99 (Linux SCHED_FIFO; needs root or "
+        "an rtprio limit)",
     )
     c.set_defaults(func=_cmd_console)

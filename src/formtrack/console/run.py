@@ -187,9 +187,9 @@ def run_console(
     speed : simulated robots only: simulated seconds per second
     token : the access token (default a random one, printed in the URL)
     open_browser : open the console in the default browser
-    priority : emulated and real robots: run the live loop's thread at this real-time
-        (``SCHED_FIFO``) priority, 1-99, as ``formtrack live --priority`` (the page and the
-        server then never delay a frame)
+    priority : run the loop's thread (the live loop, or the simulated robots' loop) at this
+        real-time (``SCHED_FIFO``) priority, 1-99, as ``formtrack live --priority`` (the page
+        and the server then never delay a sample)
     say : where the one-line URL (and the summary) go
 
     Returns
@@ -223,7 +223,7 @@ def run_console(
         _write_live(live)
     else:
         with claim_folder(folder, False) as staging:
-            sim = SimSession(scenario, staging, duration, speed)
+            sim = SimSession(scenario, staging, duration, speed, priority=priority)
             sim.report_folder = folder
             session = sim
             with stop_on_signals(sim.stop_request):

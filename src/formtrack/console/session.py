@@ -33,7 +33,7 @@ from formtrack.paths import Path
 from formtrack.paths.operator import OperatorPath, Pausable
 from formtrack.runtime.controller import ControllerConfig as RtControllerConfig
 from formtrack.runtime.loop import LiveFrame, LiveResult, LoopSettings, run_live
-from formtrack.runtime.process import StopRequest
+from formtrack.runtime.process import StopRequest, real_time_priority
 from formtrack.runtime.rig import Rig, controller_config
 from formtrack.safety import Avoidance
 from formtrack.scenario import Scenario
@@ -426,6 +426,7 @@ class SimSession(_Base):
     scenario, folder, duration : as :class:`Session`'s
     speed : simulated seconds per second of the clock (1: real time)
     clock, sleep : the pacing clock (s) and how to wait on it (injectable for tests)
+    priority : run the loop's thread at this real-time (``SCHED_FIFO``) priority, or None
     """
 
     def __init__(
@@ -436,9 +437,11 @@ class SimSession(_Base):
         speed: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        priority: int | None = None,
     ) -> None:
         super().__init__(scenario, folder, duration, "simulated")
         self.speed = speed
+        self.priority = priority
         self._clock, self._sleep = clock, sleep
         self.current = scenario
         self.config = self._config(scenario)
@@ -513,7 +516,8 @@ class SimSession(_Base):
                     break
                 if self._state == "ready":
                     self._sleep(0.02)
-            self._paced()
+            with real_time_priority(self.priority):
+                self._paced()
         except FormtrackError as exc:  # a diverging run: its robots stop where they are
             self.error = exc
             self.stop_request.set(f"error: {exc}")

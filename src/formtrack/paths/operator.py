@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # scipy.interpolate takes 0.6 s to import: only a Recorded pa
 
 #: Seconds a velocity input stays in force without a new one (the dead man).
 DEADMAN_S = 0.5
+_FIRST_CAPACITY = 1024
 
 InputKind = Literal["hold", "velocity", "target"]
 
@@ -232,11 +233,13 @@ class OperatorPath(Path):
         self.deadman = float(deadman)
         self._clock = clock
         self._input = HOLD
-        self._times: list[float] = [0.0]
-        self._points: list[FloatArray] = [self.start.copy()]
-        self._velocities: list[FloatArray] = [np.zeros(2)]
-        self._accels: list[FloatArray] = []
-        self._arrays: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        # The record: times (K,) and points, velocities, accelerations (K, 2), in arrays that
+        # double when full (appending is O(1), reading the record needs no copy); the last
+        # sample's acceleration is 0 (constant velocity after it).
+        self._n = 1
+        self._times = np.zeros(_FIRST_CAPACITY)
+        self._kin = np.zeros((_FIRST_CAPACITY, 3, 2))  # [m, dm, ddm] per sample
+        self._kin[0, 0] = self.start
 
     # Inputs (any thread: each replaces one immutable tuple).
 
@@ -268,7 +271,7 @@ class OperatorPath(Path):
     def advance(self, t: float) -> None:
         """Shape the reference up to time ``t`` (s); a time not after the last sample is a
         no-op (the same sample evaluated twice)."""
-        last = self._times[-1]
+        last = float(self._times[self._n - 1])
         if not t > last:
             return
         cmd = self._input
@@ -276,29 +279,31 @@ class OperatorPath(Path):
             cmd = HOLD
         h = t - last
         m, v, a = shape_step(
-            self._points[-1], self._velocities[-1], cmd, h, self.max_speed, self.max_accel
+            self._kin[self._n - 1, 0],
+            self._kin[self._n - 1, 1],
+            cmd,
+            h,
+            self.max_speed,
+            self.max_accel,
         )
-        self._times.append(float(t))
-        self._points.append(m)
-        self._velocities.append(v)
-        self._accels.append(a)
-        self._arrays = None
+        n = self._n
+        if n == self._times.shape[0]:
+            self._times = np.concatenate([self._times, np.zeros(n)])
+            self._kin = np.concatenate([self._kin, np.zeros_like(self._kin)])
+        self._kin[n - 1, 2] = a
+        self._times[n] = t
+        self._kin[n, 0], self._kin[n, 1] = m, v
+        self._n = n + 1
 
     @property
     def samples(self) -> int:
         """Samples recorded so far (the first, at t = 0, included)."""
-        return len(self._times)
+        return self._n
 
     def _record(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        if self._arrays is None:
-            accels = [*self._accels, np.zeros(2)]  # constant velocity after the last sample
-            self._arrays = (
-                np.array(self._times),
-                np.array(self._points),
-                np.array(self._velocities),
-                np.array(accels),
-            )
-        return self._arrays
+        n = self._n
+        kin = self._kin[:n]
+        return self._times[:n], kin[:, 0], kin[:, 1], kin[:, 2]
 
     def jet(self, t: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         times, points, vel, acc = self._record()
