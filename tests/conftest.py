@@ -9,6 +9,7 @@ import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,6 +73,26 @@ def lemniscate() -> Lemniscate:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+#: ``live.safety`` stall timeouts (s) for real-time test runs whose claim is not about stalls:
+#: a loaded machine pausing a run's process for a moment must not end it with a stall (the
+#: stall watchdog's own tests use injected clocks; the tests' waits keep their safety nets).
+PATIENT = {"stall_timeout": 60.0, "first_frame_timeout": 60.0}
+
+
+def patient_live_scenario(folder: Path, preset: str) -> Path:
+    """``preset`` written to ``folder`` as a scenario file with the :data:`PATIENT` stall
+    timeouts (everything else as the preset has it); returns the file."""
+    from formtrack.scenario import load_scenario, parse_scenario
+
+    data = load_scenario(preset).to_dict()
+    live = dict(data.get("live") or {})
+    live["safety"] = {**(live.get("safety") or {}), **PATIENT}
+    data["live"] = live
+    path = folder / f"{preset}.yaml"
+    path.write_text(parse_scenario(data).to_yaml())
+    return path
 
 
 @dataclass(frozen=True)

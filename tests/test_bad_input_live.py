@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from conftest import patient_live_scenario
 from formtrack.errors import FormtrackError, OutputError, SafetyStop
 from formtrack.runtime.clock import VirtualClock
 from formtrack.runtime.emulation.world import World
@@ -325,7 +326,7 @@ def test_sigterm_while_the_test_bed_starts_leaks_no_shared_memory_or_folder(
     out = tmp_path / "run"
     proc = _formtrack(
         "live",
-        "paper-exp1-sampled",
+        str(patient_live_scenario(tmp_path, "paper-exp1-sampled")),  # a pause is no stall
         "--emulate",
         "--duration",
         "5",
@@ -454,7 +455,7 @@ def test_a_full_disk_in_a_live_run_is_one_line_and_no_partial_file(small_disk: P
     out = small_disk / "run"
     proc = _formtrack(
         "live",
-        "paper-exp1-sampled",
+        str(patient_live_scenario(small_disk.parent, "paper-exp1-sampled")),  # a pause is no stall
         "--emulate",
         "--duration",
         "30",

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from conftest import patient_live_scenario
+
 pytest.importorskip("cv2")
 from formtrack.cli.live import main, write_live_run
 from formtrack.errors import RobotLinkError, SafetyStop
@@ -103,7 +105,7 @@ def test_emulated_real_time_run_converges_like_the_simulation(tmp_path: Path) ->
     code = main(
         [
             "live",
-            "paper-exp2-sampled",
+            str(patient_live_scenario(tmp_path, "paper-exp2-sampled")),
             "--emulate",
             "--duration",
             "3.5",
@@ -149,7 +151,9 @@ def test_emulated_real_time_run_converges_like_the_simulation(tmp_path: Path) ->
 
 
 def _start(out: Path, duration: float) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "formtrack.cli.live", "live", "paper-exp1-sampled", "--emulate"]
+    # a real-time run that a loaded machine pausing it does not end (its claims are not stalls)
+    scenario = patient_live_scenario(out.parent, "paper-exp1-sampled")
+    cmd = [sys.executable, "-m", "formtrack.cli.live", "live", str(scenario), "--emulate"]
     cmd += ["--duration", str(duration), "--out", str(out), "--quiet"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
@@ -263,13 +267,37 @@ def test_sigterm_stops_every_robot_then_closes_the_log(tmp_path: Path) -> None:
     assert all(_last_drive(rows) == "0 0" for rows in _link_log(out).values())
 
 
-def _emulated_run(s: Scenario, folder: Path, duration: float, separate: bool = True) -> Any:
+class _WatchedLink:
+    """The rig's :class:`SerialFleet`, noting for every ``send`` what one robot's link did:
+    ``"wrote"`` a command, ``"held"`` it back (its command interval), or ``"failed"``."""
+
+    def __init__(self, fleet: SerialFleet, robot: int) -> None:
+        self._fleet, self._link = fleet, fleet.links[robot]
+        self.sends: list[str] = []
+
+    def send(self, wheels: Any) -> None:
+        before = self._link.commands_sent
+        try:
+            self._fleet.send(wheels)
+        except RobotLinkError:
+            self.sends.append("failed")
+            raise
+        self.sends.append("wrote" if self._link.commands_sent > before else "held")
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._fleet, name)
+
+
+def _emulated_run(
+    s: Scenario, folder: Path, duration: float, separate: bool = True, watch: int | None = None
+) -> tuple[Any, _WatchedLink | None]:
     rig = emulated_rig(s, folder, separate_process=separate)
+    link = rig.link if watch is None else _WatchedLink(rig.link, watch)
     try:
         result = run_live(
             controller_config(s),
             rig.source,
-            rig.link,
+            link,
             folder,
             loop_settings(s, duration),
             truth=rig.truth,
@@ -278,7 +306,7 @@ def _emulated_run(s: Scenario, folder: Path, duration: float, separate: bool = T
     finally:
         rig.close()
     write_live_run(result)
-    return result
+    return result, (link if isinstance(link, _WatchedLink) else None)
 
 
 @pytest.mark.parametrize("separate", [True, False], ids=["testbed-process", "one-process"])
@@ -288,7 +316,7 @@ def test_unplugging_a_robot_stops_every_robot_and_records_why(
     s = _with_live(
         "paper-exp1-sampled", emulate={"faults": [{"type": "unplug", "robot": 2, "at": 1.0}]}
     )
-    result = _emulated_run(s, tmp_path, 3.0, separate)
+    result, watched = _emulated_run(s, tmp_path, 3.0, separate, watch=1)
     assert isinstance(result.error, RobotLinkError)
     assert result.stop_reason.startswith("link: robot 2 on /dev/")
     assert "link lost" in result.stop_reason
@@ -299,10 +327,18 @@ def test_unplugging_a_robot_stops_every_robot_and_records_why(
     robots = _link_log(tmp_path)
     assert robots[2][-1][3] == "unplugged"
     assert _last_drive(robots[1]) == "0 0" and _last_drive(robots[3]) == "0 0"
-    # Stopped at the first frame after the unplug (at t = 1.0 s) whose command went out:
-    # the link keeps one command back at most (its 15 ms interval), however late the loop.
+    # Stopped at the first frame after the unplug whose command went out to robot 2, in
+    # sample order, not in wall time: the camera pulls the link before its first frame at or
+    # after t = 1.0 s; every frame recorded from then on is one whose command robot 2's link
+    # held back (its 15 ms interval; how many depends on how late the loop ran), and the
+    # send after the last of them is the one that failed, ending the run.
     t = result.trajectory.t
-    assert t.size > 0 and (t >= 1.0).sum() <= 1
+    assert watched is not None and t.size > 0
+    assert watched.sends[-1] == "failed" and "failed" not in watched.sends[:-1]
+    assert len(watched.sends) == t.size + 1  # one send per recorded frame, then the failure
+    after = [what for what, when in zip(watched.sends, t, strict=False) if when >= 1.0]
+    assert after == ["held"] * len(after)
+    assert "wrote" in watched.sends[: t.size - len(after)]  # it drove robot 2 before
 
 
 def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> None:
@@ -311,7 +347,7 @@ def test_a_robot_hidden_from_the_camera_trips_the_watchdog(tmp_path: Path) -> No
         safety={"watchdog_timeout": 0.2},
         emulate={"faults": [{"type": "hide", "robot": 3, "at": 1.0}]},
     )
-    result = _emulated_run(s, tmp_path, 3.0)
+    result, _ = _emulated_run(s, tmp_path, 3.0)
     assert isinstance(result.error, SafetyStop)
     found = re.fullmatch(
         r"watchdog: robot 3 not seen for (\d\.\d{3}) s \(live\.safety\.watchdog_timeout 0\.2 s\)",
