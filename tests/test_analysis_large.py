@@ -4,8 +4,7 @@ against dense solves; peaks, bounds and the report for chains far beyond the den
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ import yaml
 import formtrack.analysis.bounds as bounds_module
 import formtrack.analysis.errors as errors_module
 import formtrack.analysis.frequency as frequency_module
+from conftest import Ran
 from formtrack.analysis import (
     analyze,
     chain_gains,
@@ -401,11 +401,11 @@ def test_errors_beyond_the_float_range_are_null_and_reported():
     np.testing.assert_allclose(finite, direct[-finite.size :], rtol=1e-12)
 
 
-def test_cli_on_a_300_robot_chain(tmp_path: Path) -> None:
+def test_cli_on_a_300_robot_chain(tmp_path: Path, formtrack_main: Callable[..., Ran]) -> None:
+    # in this process: test_analysis_cli runs ``formtrack analyze --json`` as a console process
     f = tmp_path / "fleet300.yaml"
     f.write_text(yaml.safe_dump(_fleet(300)))
-    cmd = [sys.executable, "-m", "formtrack", "analyze", str(f), "--json"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    proc = formtrack_main("analyze", str(f), "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert set(out) >= KEYS and out["n_robots"] == 300

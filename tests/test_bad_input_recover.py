@@ -8,11 +8,9 @@ line by line as a crash, a bad disk or a hand edit would.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import Ran
 from formtrack.cli.live import main
 from formtrack.runtime.clock import VirtualClock
 from formtrack.runtime.emulation.world import World
@@ -263,7 +262,9 @@ def test_without_events_the_run_counts_as_killed(run: Path) -> None:
     )
 
 
-def test_a_full_disk_leaves_no_partial_trajectory(logged: Path, tmp_path: Path) -> None:
+def test_a_full_disk_leaves_no_partial_trajectory(
+    logged: Path, tmp_path: Path, formtrack_main: Callable[..., Ran]
+) -> None:
     mount = tmp_path / "small"
     mount.mkdir()
     size = sum(p.stat().st_size for p in logged.iterdir()) + 64 * 1024
@@ -280,13 +281,7 @@ def test_a_full_disk_leaves_no_partial_trajectory(logged: Path, tmp_path: Path) 
         with open(mount / "filler", "wb") as fh:  # the rest of the disk, but a few KiB
             free = shutil.disk_usage(mount).free
             fh.write(b"\0" * max(0, free - 8 * 1024))
-        code = subprocess.run(
-            [sys.executable, "-m", "formtrack", "recover", str(run)],
-            capture_output=True,
-            text=True,
-            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")},
-            timeout=120,
-        )
+        code = formtrack_main("recover", str(run))
         assert code.returncode == 2, code.stderr
         assert code.stderr.count("\n") == 1, code.stderr
         assert "trajectory.csv: no space left on device" in code.stderr, code.stderr
@@ -362,7 +357,9 @@ def test_events_keep_every_json_object_of_any_mix(mix: list[tuple[str, object]])
     assert bad == sum(kind == "other" for kind, _ in mix)
 
 
-def test_a_read_only_run_folder_is_refused_before_the_replay(logged: Path, tmp_path: Path) -> None:
+def test_a_read_only_run_folder_is_refused_before_the_replay(
+    logged: Path, tmp_path: Path, formtrack_main: Callable[..., Ran]
+) -> None:
     mount = tmp_path / "ro"
     mount.mkdir()
     done = subprocess.run(
@@ -377,13 +374,7 @@ def test_a_read_only_run_folder_is_refused_before_the_replay(logged: Path, tmp_p
         again = subprocess.run(["mount", "-o", "remount,ro", str(mount)], capture_output=True)
         if again.returncode != 0:
             pytest.skip("cannot remount the tmpfs read-only here")
-        code = subprocess.run(
-            [sys.executable, "-m", "formtrack", "recover", str(mount / "run")],
-            capture_output=True,
-            text=True,
-            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")},
-            timeout=120,
-        )
+        code = formtrack_main("recover", str(mount / "run"))
         assert code.returncode == 2 and code.stderr.count("\n") == 1, code.stderr
         assert code.stderr.startswith("formtrack: error: recover "), code.stderr
         assert "not writable" in code.stderr or "read-only" in code.stderr, code.stderr

@@ -1,6 +1,7 @@
 """``formtrack calibrate`` and ``formtrack track`` end to end, as a user runs them: the main
-command in a subprocess, on images and a video rendered by the synthetic camera, through
-the real tracker; and the loop's real-time priority option."""
+command in a subprocess (once per command; the video and the errors in this process), on
+images and a video rendered by the synthetic camera, through the real tracker; and the loop's
+real-time priority option."""
 
 from __future__ import annotations
 
@@ -142,8 +143,7 @@ def test_formtrack_track_an_image_folder_and_a_video(
     for image in frames:
         video.write(image)
     video.release()
-    done = _formtrack("track", "run.avi", *args[:4], "--out", "from-video", cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
+    assert cli(["track", "run.avi", *args[:4], "--out", "from-video"]) == 0, capsys.readouterr()
     _check_poses(tmp_path / "from-video" / "poses.csv", truth, 25.0)  # the file's own rate
 
 
