@@ -16,6 +16,32 @@ import pytest
 
 from formtrack.formation import Formation
 from formtrack.paths import Circle, Lemniscate, Line
+from numba_warmup import Warmup, uses_kernels
+
+_warmup: list[Warmup] = []  # the background compile of the kernels, once it is started
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start compiling the compiled engine's kernels in the background (numba_warmup.py) if
+    this run has tests that use them and numba is installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("numba") is None:
+        return
+    if any(uses_kernels(item.path, item.name) for item in session.items):
+        _warmup.append(Warmup())
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if _warmup and uses_kernels(item.path, item.name):
+        _warmup[0].wait()
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    if _warmup:
+        line = _warmup.pop().stop()
+        if line is not None:
+            terminalreporter.write_line(line)
 
 
 @dataclass(frozen=True)
