@@ -16,20 +16,32 @@ import pytest
 
 from formtrack.formation import Formation
 from formtrack.paths import Circle, Lemniscate, Line
-from numba_warmup import Warmup, uses_kernels
+from numba_warmup import Warmup, might_use_kernels, uses_kernels
 
 _warmup: list[Warmup] = []  # the background compile of the kernels, once it is started
 
 
-def pytest_collection_finish(session: pytest.Session) -> None:
+def pytest_sessionstart(session: pytest.Session) -> None:
     """Start compiling the compiled engine's kernels in the background (numba_warmup.py) if
-    this run has tests that use them and numba is installed."""
+    numba is installed and the run may have tests that use them (collection runs meanwhile)."""
     import importlib.util
 
-    if importlib.util.find_spec("numba") is None:
+    if session.config.option.collectonly or importlib.util.find_spec("numba") is None:
         return
-    if any(uses_kernels(item.path, item.name) for item in session.items):
-        _warmup.append(Warmup())
+    for arg in session.config.args:
+        if might_use_kernels(Path(arg.split("::")[0]).resolve()):
+            _warmup.append(Warmup())
+            return
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Keep the background compile only if other tests run before the first that uses the
+    kernels (else nothing would run beside it: those tests compile what they need, as ever)."""
+    first = next(
+        (i for i, item in enumerate(session.items) if uses_kernels(item.path, item.name)), 0
+    )
+    if _warmup and first == 0:
+        _warmup.pop().stop()
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:

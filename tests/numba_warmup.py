@@ -91,6 +91,13 @@ USERS = {
 }
 
 
+def might_use_kernels(path: Path) -> bool:
+    """True for a folder holding a module of :data:`USERS`, or for such a module."""
+    if path.is_dir():
+        return any((path / name).is_file() for name in USERS)
+    return path.name in USERS
+
+
 def uses_kernels(path: Path, name: str) -> bool:
     """True for a test of :data:`USERS` (``path`` its file, ``name`` the test's name)."""
     part = USERS.get(path.name)
