@@ -14,45 +14,49 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from background import Background
 from formtrack.formation import Formation
 from formtrack.paths import Circle, Lemniscate, Line
-from numba_warmup import Warmup, might_use_kernels, uses_kernels
 
-_warmup: list[Warmup] = []  # the background compile of the kernels, once it is started
+_background: list[Background] = []  # the run's background jobs (background.py), once started
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Start compiling the compiled engine's kernels in the background (numba_warmup.py) if
-    numba is installed and the run may have tests that use them (collection runs meanwhile)."""
+    """Start the first background job (background.py) if the run may have tests that need one
+    (collection runs meanwhile)."""
     import importlib.util
 
-    if session.config.option.collectonly or importlib.util.find_spec("numba") is None:
+    if session.config.option.collectonly:
         return
-    for arg in session.config.args:
-        if might_use_kernels(Path(arg.split("::")[0]).resolve()):
-            _warmup.append(Warmup())
-            return
+    background = Background(numba=importlib.util.find_spec("numba") is not None)
+    if any(background.might_run(Path(a.split("::")[0]).resolve()) for a in session.config.args):
+        background.advance()
+        _background.append(background)
+    else:
+        background.close()
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
-    """Keep the background compile only if other tests run before the first that uses the
-    kernels (else nothing would run beside it: those tests compile what they need, as ever)."""
-    first = next(
-        (i for i, item in enumerate(session.items) if uses_kernels(item.path, item.name)), 0
-    )
-    if _warmup and first == 0:
-        _warmup.pop().stop()
+    """Keep the jobs whose tests were selected, unless one would be the first test."""
+    if _background:
+        _background[0].select([(item.path, item.name) for item in session.items])
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
-    if _warmup and uses_kernels(item.path, item.name):
-        _warmup[0].wait()
+    if _background:
+        _background[0].advance()
+        _background[0].wait_for(item.path, item.name)
+
+
+@pytest.fixture(scope="session")
+def background() -> Background | None:
+    """The run's background jobs (None when none were started)."""
+    return _background[0] if _background else None
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
-    if _warmup:
-        line = _warmup.pop().stop()
-        if line is not None:
+    if _background:
+        for line in _background.pop().close():
             terminalreporter.write_line(line)
 
 

@@ -1,4 +1,8 @@
-"""`formtrack reproduce`: figures, Table 1 beside the paper, and the report."""
+"""`formtrack reproduce`: figures, Table 1 beside the paper, and the report.
+
+The reproduction is made once: by ``formtrack reproduce`` in the background from the start of
+the run (conftest, background.py), or here when this module runs first.
+"""
 
 from __future__ import annotations
 
@@ -9,16 +13,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from background import Background
 from formtrack.analysis import analyze
 from formtrack.scenario import load_preset
 from formtrack.workflows.reproduce import TABLE1_PAPER, TABLE1_PRESETS, reproduce
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("repro") / "out"
-    reproduce(out, progress=False)
-    return out
+def folder(tmp_path_factory: pytest.TempPathFactory, background: Background | None) -> Path:
+    job = None if background is None else background.wait_for(Path(__file__), "folder")
+    if job is None:
+        out = tmp_path_factory.mktemp("repro") / "out"
+        reproduce(out, progress=False)
+        return out
+    assert job.proc is not None
+    if job.proc.returncode != 0:
+        pytest.fail(f"formtrack reproduce failed (exit {job.proc.returncode}): {job.output()}")
+    return background.reproduction
 
 
 def test_figures_and_report_are_written(folder: Path) -> None:
