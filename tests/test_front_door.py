@@ -16,6 +16,8 @@ def _with(preset: str, **control: float | str) -> object:
 
 def test_stiff_point_runs_on_closed_form_paths_use_the_exact_solution() -> None:
     s = _with("paper-table1-gamma2-tau0.005", tau=1e-3)
+    # 8 s of the preset's 40: the kick of tau = 1e-3 at t = 0 is what makes it stiff
+    s = s.model_copy(update={"simulation": s.simulation.model_copy(update={"t_final": 8.0})})  # type: ignore[attr-defined]
     auto = simulate(s)  # type: ignore[arg-type]
     assert auto.metadata["engine"] == "exact"
     radau = simulate(
