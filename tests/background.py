@@ -16,12 +16,15 @@ job waits for it (:meth:`Background.wait_for`):
   it failed).
 
 A job whose first user would be the run's first test is not started (nothing would run beside
-it: the tests do the work themselves, as before). Jobs are not niced: on a busy machine a test
-waiting for one would wait longer than it would take to do the work itself.
+it: the tests do the work themselves, as before). A job runs at the lowest priority (nice 19)
+with one BLAS thread, so it takes only CPU time the tests leave idle (a test's multi-threaded
+BLAS call is not held up by it); a test that waits for a job gives it its priority back (when
+the system allows; else the job still has the core the waiting test left idle).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -118,11 +121,22 @@ class Job:
         self._log = tempfile.TemporaryFile()  # noqa: SIM115 (open while the job runs)
 
     def start(self) -> None:
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
+            "OPENBLAS_NUM_THREADS": "1",
+        }
         self.proc = subprocess.Popen(
             self.argv, env=env, stdin=subprocess.DEVNULL, stdout=self._log,
             stderr=subprocess.STDOUT,
         )  # fmt: skip
+        self._priority(19)
+
+    def _priority(self, nice: int) -> None:
+        """Set the job's niceness (its threads are made later, and inherit it)."""
+        assert self.proc is not None
+        with contextlib.suppress(OSError):  # gone already, or not ours to raise
+            os.setpriority(os.PRIO_PROCESS, self.proc.pid, nice)
 
     def running(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -132,6 +146,8 @@ class Job:
         if self.proc is None:
             self.start()
         assert self.proc is not None
+        if self.proc.poll() is None:
+            self._priority(0)  # a test is waiting: the job is the work now
         try:
             return self.proc.wait(timeout=900)
         except subprocess.TimeoutExpired:
