@@ -9,12 +9,55 @@ import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from background import Background
 from formtrack.formation import Formation
 from formtrack.paths import Circle, Lemniscate, Line
+
+_background: list[Background] = []  # the run's background jobs (background.py), once started
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Start the first background job (background.py) if the run may have tests that need one
+    (collection runs meanwhile)."""
+    import importlib.util
+
+    if session.config.option.collectonly:
+        return
+    background = Background(numba=importlib.util.find_spec("numba") is not None)
+    if any(background.might_run(Path(a.split("::")[0]).resolve()) for a in session.config.args):
+        background.advance()
+        _background.append(background)
+    else:
+        background.close()
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Keep the jobs whose tests were selected, unless one would be the first test."""
+    if _background:
+        _background[0].select([(item.path, item.name) for item in session.items])
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if _background:
+        _background[0].advance()
+        _background[0].wait_for(item.path, item.name)
+
+
+@pytest.fixture(scope="session")
+def background() -> Background | None:
+    """The run's background jobs (None when none were started)."""
+    return _background[0] if _background else None
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    if _background:
+        for line in _background.pop().close():
+            terminalreporter.write_line(line)
 
 
 @dataclass(frozen=True)
@@ -72,6 +115,26 @@ def lemniscate() -> Lemniscate:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+#: ``live.safety`` stall timeouts (s) for real-time test runs whose claim is not about stalls:
+#: a loaded machine pausing a run's process for a moment must not end it with a stall (the
+#: stall watchdog's own tests use injected clocks; the tests' waits keep their safety nets).
+PATIENT = {"stall_timeout": 60.0, "first_frame_timeout": 60.0}
+
+
+def patient_live_scenario(folder: Path, preset: str) -> Path:
+    """``preset`` written to ``folder`` as a scenario file with the :data:`PATIENT` stall
+    timeouts (everything else as the preset has it); returns the file."""
+    from formtrack.scenario import load_scenario, parse_scenario
+
+    data = load_scenario(preset).to_dict()
+    live = dict(data.get("live") or {})
+    live["safety"] = {**(live.get("safety") or {}), **PATIENT}
+    data["live"] = live
+    path = folder / f"{preset}.yaml"
+    path.write_text(parse_scenario(data).to_yaml())
+    return path
 
 
 @dataclass(frozen=True)
