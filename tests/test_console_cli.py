@@ -132,3 +132,51 @@ def test_bad_console_input_is_one_line_and_status_2(tmp_path, capsys, argv, mess
     assert code == 2
     assert len(err) == 1 and message in err[0], err
     assert (existing / "keep.txt").read_text() == "mine"
+
+
+def test_an_emulated_console_run_stopped_mid_way_recovers_with_its_path_and_changes(
+    tmp_path,
+) -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "formtrack", "console", "operator-exp1", "--emulate", "--port", "0",
+         "--out", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    found = URL.match(proc.stdout.readline().strip())
+    assert found is not None, proc.communicate()[1]
+    port, token = found.groups()
+    with connect(f"ws://127.0.0.1:{port}/ws?token={token}") as ws:
+        json.loads(ws.recv(timeout=WAIT))
+        ws.send(json.dumps({"op": "subscribe", "format": "json"}))
+        ws.send(json.dumps({"op": "start"}))
+        ws.send(json.dumps({"op": "target", "x": 1.0, "y": 1.1}))
+        t = 0.0
+        changed = False
+        while t < 4.0:
+            d = json.loads(ws.recv(timeout=WAIT))
+            if d["type"] == "state":
+                t = d["t"]
+                if t > 2.0 and not changed:
+                    ws.send(json.dumps({"op": "set", "path": "control.tau", "value": 0.35}))
+                    changed = True
+        ws.send(json.dumps({"op": "stop"}))
+        messages(ws, "end")
+    assert proc.wait(timeout=WAIT) == 0
+    run = tmp_path / "run"
+    done = json.loads((run / "metrics.json").read_text())
+    kept = np.loadtxt(run / "trajectory.csv", delimiter=",", skiprows=1)
+    (run / "metrics.json").unlink()
+    (run / "trajectory.csv").unlink()
+    assert main(["recover", str(run), "--quiet"]) == 0
+    again = json.loads((run / "metrics.json").read_text())
+    # The recovered record is the run's own: the logged m(t) (reference.csv) and the tau
+    # change put back into force at its frame give the same commands.
+    # Within one quantum of the Create's integer mm/s wheel speeds (0.008 rad/s): the logs'
+    # 6 decimals may flip a rounding; a change applied a frame late would be 0.1.
+    assert again["recovered_command_mismatch"] < 0.01
+    np.testing.assert_allclose(
+        np.loadtxt(run / "trajectory.csv", delimiter=",", skiprows=1), kept, atol=1e-5
+    )
+    assert again["e_tilde"] == pytest.approx(done["e_tilde"], rel=1e-4)

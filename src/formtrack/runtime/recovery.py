@@ -202,7 +202,9 @@ class _Changes:
     def due(self, t: float, config: ControllerConfig) -> ControllerConfig | None:
         """The controller after the changes logged at or before ``t``, or None."""
         changed = None
-        while self.events and float(self.events[0]["t"]) <= t:
+        # Frame times are logged with 6 decimals, events' with every digit: the event of a
+        # frame is due at that frame's logged time within half the last decimal.
+        while self.events and float(self.events[0]["t"]) <= t + 5e-7:
             e = self.events.pop(0)
             try:
                 self.current = apply_change(
