@@ -7,7 +7,7 @@ after the other, on the machine's other core while the first modules run; a test
 job waits for it (:meth:`Background.wait_for`):
 
 * ``kernels``: this script's :func:`warm_kernels` runs each kernel's specialisation once, on a
-  few steps, into numba's on-disk cache (the same folder as the tests': this process imports
+  few steps (the runs of ``formtrack warmup``), into numba's on-disk cache (the same folder as the tests': this process imports
   the same formtrack and makes the cache ready the same way); the tests of :data:`KERNEL_USERS`
   then load the kernels from the cache. numba writes its cache files atomically; if the job
   fails, the tests compile the kernels themselves, as before, and the summary says so.
@@ -34,63 +34,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-OFFSETS = np.array([[0.5, -0.3], [-0.4, 0.7], [0.9, 0.2], [-0.6, -0.8]])
-Z0 = np.array([[1.9, -2.2], [-1.3, 0.4], [2.6, 1.7], [-0.8, -1.5], [0.35, 2.45]])
-POSES = np.column_stack([Z0, [0.3, -1.2, 2.0, 0.7, -2.9]])
-
 
 def warm_kernels() -> None:
-    """Run every kernel of the compiled engine once (a few steps each)."""
-    from formtrack.laws import Law
-    from formtrack.models import PointModel, UnicycleModel
-    from formtrack.paths import Circle
-    from formtrack.sim.compiled import Tuning, simulate_batch
-    from formtrack.sim.compiled.cache import prepare_cache
+    """Run every kernel of the compiled engine once (a few steps each): ``formtrack warmup``'s
+    list, :func:`formtrack.sim.compiled.warmup.warmup_steps`."""
+    from formtrack.sim.compiled.warmup import warm_kernels as warm
 
-    PATH = Circle(np.array([2.1, -0.7]), 1.3, 0.37, 0.4)
-    CREATE = UnicycleModel(0.15, 0.03, 0.25, max_wheel_speed=14.0, quantize=True)
-    law = Law("gamma2", "approximate", k=1.7, km=0.6, tau=0.3)
-    for record in (False, True):
-        simulate_batch(OFFSETS, PATH, law, Z0, 0.1, 0.01, record=record)
-        simulate_batch(
-            OFFSETS, PATH, law, POSES, 0.1, 0.01, models=CREATE, quantization=0.003, record=record
-        )
-    # two chunks per member: the chain pipeline, and the fused point tile with ghost rows
-    for model, x0 in ((PointModel(), Z0), (CREATE, POSES)):
-        simulate_batch(
-            OFFSETS, PATH, law, x0, 0.06, 0.01, models=model, quantization=0.003, threads=2,
-            distance_every=1, tuning=Tuning(block=2, tile=3, pipeline_min_n=4), record=True,
-        )  # fmt: skip
-    ideal = Law("gamma1", "exact", k=1.7, km=0.6)
-    simulate_batch(
-        OFFSETS, PATH, ideal, Z0, 0.06, 0.01, threads=2,
-        tuning=Tuning(point_block=2, pipeline_min_n=4, ghost_tile=2),
-    )  # fmt: skip
-    B = 11
-    rng = np.random.default_rng(0)
-    for model in (PointModel(), CREATE):
-        x0 = Z0 if isinstance(model, PointModel) else POSES
-        simulate_batch(
-            OFFSETS[None] * np.ones((B, 1, 1)),
-            [PATH] * B,
-            [Law("gamma2", "approximate", k=1.7 + 0.1 * b, km=0.6, tau=0.3) for b in range(B)],
-            x0[None] + rng.normal(0.0, 0.2, (B, *x0.shape)),
-            0.1,
-            0.01,
-            models=[model] * B,
-            threads=2,
-            tuning=Tuning(members_min_b=2, members_unit_robots=40),
-        )
-    n = 600  # more robots than Tuning.pairs_max_n: the hashed grid
-    chain = np.tile(OFFSETS[:1], (n - 1, 1))
-    simulate_batch(chain, PATH, law, rng.uniform(-10, 10, (n, 2)), 0.02, 0.01)
-    prepare_cache()
-    from formtrack.sim.compiled.kernels import min_distance_member
-
-    p = rng.uniform(-10, 10, (3000, 2))
-    min_distance_member(p[:, 0].copy(), p[:, 1].copy())
+    print(warm(print), flush=True)
 
 
 #: Test modules that run the compiled kernels -> the part of a test name that does ("": all).

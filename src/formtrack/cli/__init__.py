@@ -9,7 +9,8 @@ on stderr and exit status 2, and nothing written.
 * :mod:`~formtrack.cli.analyze`: ``analyze``;
 * :mod:`~formtrack.cli.sweep`: ``sweep``;
 * :mod:`~formtrack.cli.live`: ``live``, ``recover``, ``track``, ``calibrate``;
-* :mod:`~formtrack.cli.agents`: ``agent`` and ``live --decentralised``.
+* :mod:`~formtrack.cli.agents`: ``agent`` and ``live --decentralised``;
+* :mod:`~formtrack.cli.warmup`: ``warmup``.
 
 Each command is a thin layer over a documented function of :mod:`formtrack.workflows`,
 :mod:`formtrack.analysis` or :mod:`formtrack.runtime`; heavy imports are lazy.
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     from formtrack.cli.live import add_live_parsers
     from formtrack.cli.run import add_run_parsers
     from formtrack.cli.sweep import add_sweep_parser
+    from formtrack.cli.warmup import add_warmup_parser
 
     p = Parser(prog="formtrack", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"formtrack {__version__}")
@@ -47,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_console_parser(sub)
     add_agent_parser(sub)
     add_export_parser(sub)
+    add_warmup_parser(sub)
     return p
 
 

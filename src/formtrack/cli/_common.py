@@ -4,9 +4,11 @@ progress bar, and the one error handler that turns a failure into one line and e
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import NoReturn
 
 from formtrack.errors import FormtrackError
@@ -51,6 +53,28 @@ def progress_bar(total: float, label: str) -> tuple[Callable[[float], None], Cal
     return update, bar.close
 
 
+@contextmanager
+def compile_notices(args: argparse.Namespace) -> Iterator[None]:
+    """The ``formtrack.compile`` logger's messages (the compiled engine's "compiling the fast
+    engine once" line, :mod:`formtrack.sim.compiled.warmup`) printed on stderr while a command
+    runs, unless it runs with ``--quiet``."""
+    if getattr(args, "quiet", False):
+        yield
+        return
+    logger = logging.getLogger("formtrack.compile")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setLevel(logging.INFO)
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run the command ``args.func``; any failure a user can cause becomes ONE line on stderr.
 
@@ -70,7 +94,7 @@ def run_command(args: argparse.Namespace) -> int:
     from formtrack.files.folders import release_held_folders
 
     bug: BaseException | None = None
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, compile_notices(args):
         try:
             try:
                 status = int(args.func(args))

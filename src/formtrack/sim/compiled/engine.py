@@ -50,6 +50,7 @@ from formtrack.sim.compiled.batch import BatchResult as BatchResult  # re-export
 from formtrack.sim.compiled.batch import check_laws, check_models, offsets_array, per_member
 from formtrack.sim.compiled.cache import prepare_cache
 from formtrack.sim.compiled.tuning import DEFAULT_TUNING, Tuning
+from formtrack.sim.compiled.warmup import announce_compile
 from formtrack.sim.finite import check_batch
 
 _LAW_CODES = {"gamma1": 0, "gamma2": 1, "none": 2}
@@ -66,9 +67,11 @@ def available() -> bool:
 
 
 def _kernels() -> Any:
-    """The kernels package, imported on first use, after numba's cache is made ready."""
+    """The kernels package, imported on first use, after numba's cache is made ready (and,
+    when that cache holds no kernel yet, :data:`~formtrack.sim.compiled.warmup.COMPILE_NOTICE`
+    logged on the ``formtrack.compile`` logger, once per process)."""
     try:
-        prepare_cache()
+        announce_compile(prepare_cache())
         from formtrack.sim.compiled import kernels
     except ImportError as exc:
         raise FormtrackError(NUMBA_HINT) from exc
