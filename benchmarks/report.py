@@ -216,6 +216,7 @@ def write_report(r: dict[str, Any], path: Path) -> None:
         "",
         *_point_breakdown(r, row, big),
         *_batch_notes(r),
+        *COLD_START,
         *_peers(r),
     ]
     path.write_text("\n".join(lines), encoding="utf-8")
@@ -237,6 +238,47 @@ def _batch_notes(r: dict[str, Any]) -> list[str]:
         f"this run: {paper['batch_s']:.2f} s for {paper['batch']:,} x 5001 member-samples.",
         "",
     ]
+
+
+#: Measured by hand, not by this run (docs/performance.md keeps it when regenerated).
+COLD_START = [
+    "## Cold start",
+    "",
+    (
+        "The compiled engine's kernels are compiled by numba on first use and kept in numba's"
+        " on-disk cache (beside `sim/compiled/kernels/`, or a temporary folder for a "
+        "read-only install; `sim/compiled/cache.py`). Measured by hand on the shared 2-core "
+        "development machine (2026-12-17, other jobs running; not by `benchmarks/run.py`), "
+        "`formtrack run fleet-million-unicycles --metrics-only --out DIR`, whole process:"
+    ),
+    "",
+    (
+        "- empty cache (`rm -rf src/formtrack/sim/compiled/kernels/__pycache__`): 87.8 s and "
+        "79.1 s (two tries); warm cache: 24.5 s and 17.7 s. So the first run spends about 60 "
+        "s compiling (the issue measured 29.5 s cold against 1.45 s warm for a 1000-unicycle "
+        "run on a quiet machine);"
+    ),
+    (
+        "- `formtrack warmup` with an empty cache: 73.2 s (it compiles all 17 kernel "
+        "specialisations: 41.8 s for the first chain, which compiles the robot-lane kernels, "
+        "5.9 s for the pipeline, 22.5 s for the member lanes, the rest loaded); the run after"
+        " it: 17.9 s."
+    ),
+    "",
+    (
+        "When a compiled run finds no kernel in the cache, the CLI prints one line on stderr "
+        "before it compiles, `compiling the fast engine once (about 60 s); later runs start "
+        "at once` (the 60 is `COLD_COMPILE_S` in `sim/compiled/warmup.py`, from the "
+        "measurement above; `--quiet` prints nothing). The check looks for numba's index "
+        "files of the kernel modules in the cache folder: a cache holding some kernels but "
+        "not the ones a run needs says nothing (it errs on silence), and a warm run never "
+        "says it. The Python API logs the same line at INFO on the `formtrack.compile` "
+        "logger. `formtrack warmup` (or `python -m formtrack.sim.compiled --warmup`) compiles"
+        " everything ahead of time, one line per step and `compiled N kernels in S s into "
+        "CACHE`; the test suite's background job runs the same list (`warmup_steps`)."
+    ),
+    "",
+]
 
 
 def _peers(r: dict[str, Any]) -> list[str]:

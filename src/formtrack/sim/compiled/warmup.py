@@ -24,9 +24,10 @@ import numpy as np
 
 from formtrack._types import FloatArray
 
-#: Seconds a first compiled run spends compiling on the 2-core development machine (the
-#: 1000-unicycle ``--metrics-only`` run cold minus warm; docs/performance.md, "Cold start").
-COLD_COMPILE_S = 30
+#: Seconds a first compiled run spends compiling on the shared 2-core development machine:
+#: ``formtrack run fleet-million-unicycles --metrics-only`` with an empty cache minus the same
+#: run warm, 61-63 s (docs/performance.md, "Cold start"; about 28 s on a quiet machine).
+COLD_COMPILE_S = 60
 COMPILE_NOTICE = (
     f"compiling the fast engine once (about {COLD_COMPILE_S} s); later runs start at once"
 )
