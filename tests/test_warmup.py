@@ -130,7 +130,8 @@ def _stub_warmup(monkeypatch: pytest.MonkeyPatch, folder: Path) -> list[str]:
     done: list[str] = []
     steps = [(label, lambda x=label: done.append(x)) for label in ("alpha", "beta", "gamma")]
     monkeypatch.setattr(warmup, "warmup_steps", lambda: steps)
-    monkeypatch.setattr(warmup, "specialisations", lambda: 17)
+    for k in range(17):
+        (folder / f"chain.chain_tile-138.py311.{k}.nbc").write_bytes(b"")
     monkeypatch.setattr("formtrack.sim.compiled.cache.prepare_cache", lambda: str(folder))
     return done
 
@@ -163,7 +164,7 @@ def test_warmup_times_with_the_injected_clock(
         lines.append, steps=[("a", lambda: None), ("b", lambda: None)], clock=lambda: next(ticks)
     )
     assert lines == ["[1/2] a (2.5 s)", "[2/2] b (0.5 s)"]
-    assert re.fullmatch(r"compiled 2 kernels in 4\.2 s into .+", summary), summary
+    assert summary == f"compiled 17 kernels in 4.2 s into {tmp_path}"
 
 
 def test_warmup_without_numba_is_one_line_and_status_2(

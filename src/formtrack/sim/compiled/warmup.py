@@ -48,11 +48,7 @@ def kernels_cached(folder: str | Path) -> bool:
     with a cache folder of its own (``NUMBA_CACHE_DIR``, the read-only fallback), in a
     sub-folder named after the module's folder; both are searched.
     """
-    root = Path(folder)
-    if not root.is_dir():
-        return False
-    names = tuple(f"{m}." for m in KERNEL_MODULES)
-    return any(p.name.startswith(names) for p in root.rglob("*.nbi"))
+    return bool(_kernel_files(folder, ".nbi"))
 
 
 def announce_compile(folder: str, cached: Callable[[str], bool] | None = None) -> bool:
@@ -164,21 +160,18 @@ def warmup_steps(
     return [*_chains(simulate), *_members_and_distances(simulate, distance)]
 
 
-def specialisations() -> int:
-    """How many specialisations numba's dispatchers of the kernels hold in this process."""
-    import sys
+def _kernel_files(folder: str | Path, suffix: str) -> list[Path]:
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    names = tuple(f"{m}." for m in KERNEL_MODULES)
+    return [p for p in root.rglob(f"*{suffix}") if p.name.startswith(names)]
 
-    seen: set[int] = set()
-    count = 0
-    for name, module in list(sys.modules.items()):
-        if not name.startswith("formtrack.sim.compiled.kernels.") or module is None:
-            continue
-        for obj in vars(module).values():
-            sigs = getattr(obj, "signatures", None)
-            if isinstance(sigs, list) and id(obj) not in seen and hasattr(obj, "py_func"):
-                seen.add(id(obj))
-                count += len(sigs)
-    return count
+
+def cached_kernels(folder: str | Path) -> int:
+    """How many kernel specialisations numba's cache under ``folder`` holds (its ``.nbc``
+    files of the kernel modules: one per signature)."""
+    return len(_kernel_files(folder, ".nbc"))
 
 
 def warm_kernels(
@@ -188,7 +181,8 @@ def warm_kernels(
     clock: Callable[[], float] = time.perf_counter,
 ) -> str:
     """Compile every kernel specialisation into numba's cache; returns the summary line
-    ``compiled N kernels in S s into <cache folder>``.
+    ``compiled N kernels in S s into <cache folder>`` (N: the specialisations the cache holds
+    after the warmup, 17 for the full list).
 
     ``progress`` gets one line per run of :func:`warmup_steps` (``[i/m] label (S s)``);
     ``steps`` and ``clock`` replace the runs and the clock (tests).
@@ -208,5 +202,5 @@ def warm_kernels(
         run()
         if progress is not None:
             progress(f"[{i}/{len(todo)}] {label} ({clock() - began:.1f} s)")
-    kernels = specialisations() if steps is None else len(todo)
-    return f"compiled {kernels} kernels in {clock() - start:.1f} s into {folder}"
+    took = clock() - start
+    return f"compiled {cached_kernels(folder)} kernels in {took:.1f} s into {folder}"
