@@ -36,7 +36,7 @@ import numpy as np
 import formtrack as ft
 from formtrack.console.run import prefer_the_loop
 from formtrack.console.server import ConsoleServer
-from formtrack.console.session import SimSession
+from formtrack.console.simulated import SimSession
 from formtrack.sim.sampled import Sample
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,7 +20,7 @@ import pytest
 
 import formtrack as ft
 from console_fixtures import Served
-from formtrack.console.session import SimSession
+from formtrack.console.simulated import SimSession
 from formtrack.formation import shape_offsets
 from formtrack.scenario.changes import shape_spacing
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 import formtrack as ft
 from formtrack.console.run import replay_scenario, write_simulated_run
-from formtrack.console.session import SimSession
+from formtrack.console.simulated import SimSession
 from formtrack.errors import ConsoleInputError, ScenarioError
 from formtrack.formation import Formation, shape_offsets
 from formtrack.paths.operator import OperatorInput, OperatorPath, Recorded, shape_step

@@ -198,30 +198,19 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
 
 
 def _write_run(result: Any, folder: Path) -> dict[str, Any]:
-    from formtrack.files import atomic_write_text
-    from formtrack.metrics import compute_metrics
-    from formtrack.workflows.records import (
-        METRICS_FILE,
-        TRAJECTORY_FILE,
-        write_json,
-        write_trajectory_csv,
-    )
+    from formtrack.workflows.live import write_events, write_record
 
     traj = result.trajectory
-    metrics: dict[str, Any] = {}
-    if traj is not None and traj.t.shape[0] > 1:
-        metrics = compute_metrics(traj).to_dict()
+    facts: dict[str, Any] = {}
     if traj is not None:
-        write_trajectory_csv(traj, folder / TRAJECTORY_FILE)
-        metrics |= {k: traj.metadata.get(k) for k in ("scenario", "law", "mode", "timing")}
-    metrics |= {
+        facts = {k: traj.metadata.get(k) for k in ("scenario", "law", "mode", "timing")}
+    facts |= {
         "engine": "decentralised",
         "stop_reason": result.stop_reason,
         "communication": result.communication,
     }
-    write_json(metrics, folder / METRICS_FILE)
-    lines = "".join(json.dumps(e) + "\n" for e in result.events)
-    atomic_write_text(folder / "events.jsonl", lines)
+    metrics = write_record(traj, folder, facts)
+    write_events(result.events, folder / "events.jsonl")
     return metrics
 
 

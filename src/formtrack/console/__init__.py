@@ -1,8 +1,11 @@
 """The operator console: a web page served by formtrack from which a person drives the leader
 online and watches every run live (``formtrack console``).
 
-- :mod:`formtrack.console.session`: the run behind the page (simulated in real time, emulated
-  or real robots), one thread, driven through a small thread-safe API (:class:`Session`);
+- :mod:`formtrack.console.session`: the small thread-safe API of the run behind the page
+  (:class:`Session`) and the :class:`Frame` it publishes; :mod:`~formtrack.console.base` what
+  every run shares; :mod:`~formtrack.console.simulated` simulated robots in real time,
+  :mod:`~formtrack.console.live` emulated or real robots; :mod:`~formtrack.console.run` the
+  command as a function;
 - :mod:`formtrack.console.protocol`: the WebSocket protocol, every client message validated;
 - :mod:`formtrack.console.hub`: the WebSocket clients (one controls, the others watch), their
   commands, the state and event streams, the end of the run;

@@ -22,15 +22,12 @@ from typing import Annotated, Any, Literal, get_args
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
-from formtrack.console.session import SETTABLE, SHAPES, Frame
+from formtrack.console.session import MAX_COORDINATE, MAX_VELOCITY, SETTABLE, SHAPES, Frame
 from formtrack.errors import ConsoleInputError
 from formtrack.laws import LAWS
 
 #: The largest client message (bytes of UTF-8 text).
 MAX_MESSAGE_BYTES = 4096
-#: Bounds of a target point (m) and of a velocity (m/s), whatever the scenario.
-MAX_COORDINATE = 1e6
-MAX_VELOCITY = 1e3
 #: The per-client token bucket: sustained messages per second and the burst allowed.
 RATE_PER_S = 200.0
 BURST = 400.0

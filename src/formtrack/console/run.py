@@ -15,7 +15,6 @@ real robots), claims the run folder, serves the console until the operator finis
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import threading
 import webbrowser
@@ -26,11 +25,14 @@ from typing import Any
 
 from formtrack._types import Trajectory
 from formtrack.console import DEFAULT_HOST, DEFAULT_PORT
-from formtrack.console.session import LiveSession, SimSession, _Base
+from formtrack.console.base import BaseSession
+from formtrack.console.live import LiveSession
+from formtrack.console.simulated import SimSession
 from formtrack.files import atomic_write_text, claim_folder, hold_folder
 from formtrack.paths.operator import OperatorPath, Pausable, Recorded
 from formtrack.scenario import Scenario, load_scenario
 from formtrack.scenario.specs import MAX_SECONDS
+from formtrack.workflows.live import write_events, write_record
 
 #: Exit status of a run ended by SIGINT or SIGTERM.
 INTERRUPTED = 130
@@ -51,7 +53,7 @@ def default_console_folder(scenario: Scenario, root: Path = Path("runs")) -> Pat
     return root / f"console-{scenario.name or 'run'}-{stamp}"
 
 
-def replayed_path(session: _Base, traj: Trajectory | None) -> OperatorPath | Recorded | None:
+def replayed_path(session: BaseSession, traj: Trajectory | None) -> OperatorPath | Recorded | None:
     """The m(t) a run used, for its ``scenario.yaml``: an operator's path as recorded; a
     scenario path that was paused as its samples (cubic Hermite through m and dm/dt at every
     sample: exact where the sampled engine reads it); None when the scenario's own path is
@@ -64,7 +66,9 @@ def replayed_path(session: _Base, traj: Trajectory | None) -> OperatorPath | Rec
     return None
 
 
-def replay_scenario(session: _Base, t_final: float, traj: Trajectory | None = None) -> Scenario:
+def replay_scenario(
+    session: BaseSession, t_final: float, traj: Trajectory | None = None
+) -> Scenario:
     """The scenario that replays ``session``'s run offline: the m(t) it used
     (:func:`replayed_path`), the sampled engine's reference implementation, every sample in
     the output."""
@@ -80,30 +84,12 @@ def replay_scenario(session: _Base, t_final: float, traj: Trajectory | None = No
     return s.model_copy(update={"simulation": sim})
 
 
-def write_events(events: list[dict[str, Any]], path: Path) -> None:
-    """``events.jsonl``: one JSON object a line."""
-    atomic_write_text(path, "".join(json.dumps(e, default=str) + "\n" for e in events))
-
-
 def write_simulated_run(session: SimSession, folder: Path, figures: bool = True) -> dict[str, Any]:
     """Write a simulated console run's files into ``folder``; return its metrics."""
-    from formtrack.metrics import compute_metrics
-    from formtrack.workflows.records import (
-        METRICS_FILE,
-        SCENARIO_FILE,
-        TRAJECTORY_FILE,
-        write_json,
-        write_trajectory_csv,
-    )
+    from formtrack.workflows.records import SCENARIO_FILE
 
     traj = session.trajectory
-    info: dict[str, Any] = {}
-    if traj is not None and traj.t.shape[0] > 1:
-        info = compute_metrics(traj).to_dict()
-    if traj is not None:
-        write_trajectory_csv(traj, folder / TRAJECTORY_FILE)
-    t_final = float(traj.t[-1]) if traj is not None and traj.t.shape[0] > 1 else None
-    info |= {
+    facts = {
         "scenario": session.original.name,
         "law": None if traj is None else traj.metadata.get("law"),
         "engine": "sampled",
@@ -111,7 +97,8 @@ def write_simulated_run(session: SimSession, folder: Path, figures: bool = True)
         "stop_reason": session.end_reason,
         "console": _console_facts(session),
     }
-    write_json(info, folder / METRICS_FILE)
+    info = write_record(traj, folder, facts)
+    t_final = float(traj.t[-1]) if traj is not None and traj.t.shape[0] > 1 else None
     scenario = replay_scenario(session, t_final, traj) if t_final is not None else session.original
     atomic_write_text(folder / SCENARIO_FILE, scenario.to_yaml())
     write_events(session.events_since(0), folder / "events.jsonl")
@@ -122,7 +109,7 @@ def write_simulated_run(session: SimSession, folder: Path, figures: bool = True)
     return info
 
 
-def _console_facts(session: _Base) -> dict[str, Any]:
+def _console_facts(session: BaseSession) -> dict[str, Any]:
     changes = sum(1 for e in session.events_since(0) if e.get("event") == "set")
     return {
         "mode": session.mode,
@@ -135,7 +122,7 @@ def _console_facts(session: _Base) -> dict[str, Any]:
 
 
 def _serve(
-    session: _Base,
+    session: BaseSession,
     run_loop: Callable[[], None],
     host: str,
     port: int,
@@ -211,7 +198,7 @@ def run_console(
     scenario = load_scenario(scenario_ref)
     prefer_the_loop()
     folder = default_console_folder(scenario) if out is None else out
-    session: _Base
+    session: BaseSession
     if emulate or scenario.live is not None:
         live = _live_session(scenario, folder, emulate, duration, priority)
         session = live

@@ -289,21 +289,27 @@ def _check_mode(s: Scenario) -> None:
                 )
 
 
-def _check_waypoints(p: WaypointsSpec) -> None:
-    if len(p.times) != len(p.points):
-        raise ScenarioError(
-            f"path.times has {len(p.times)} entries but path.points has {len(p.points)}; "
-            "they must match"
-        )
-    if len(p.times) < 2:
-        raise ScenarioError(f"path.points must have at least 2 waypoints, got {len(p.points)}")
-    d = np.diff(p.times)
+def _check_samples(times: list[float], rows: dict[str, list[list[float]] | None]) -> None:
+    """``path.times`` strictly increasing, with one row of each of ``rows`` per time."""
+    for name, values in rows.items():
+        if values is not None and len(values) != len(times):
+            raise ScenarioError(
+                f"path.times has {len(times)} entries but path.{name} has {len(values)}; "
+                "they must match"
+            )
+    d = np.diff(times)
     if np.any(d <= 0):
         i = int(np.flatnonzero(d <= 0)[0]) + 1
         raise ScenarioError(
-            f"path.times must be strictly increasing, got {show(p.times[i])} "
-            f"after {show(p.times[i - 1])}"
+            f"path.times must be strictly increasing, got {show(times[i])} "
+            f"after {show(times[i - 1])}"
         )
+
+
+def _check_waypoints(p: WaypointsSpec) -> None:
+    if len(p.times) == len(p.points) and len(p.times) < 2:
+        raise ScenarioError(f"path.points must have at least 2 waypoints, got {len(p.points)}")
+    _check_samples(p.times, {"points": p.points})
     if p.ends == "periodic" and p.points[0] != p.points[-1]:
         raise ScenarioError(
             f"path.ends 'periodic' needs the first and last points equal, got {show(p.points[0])} "
@@ -312,25 +318,9 @@ def _check_waypoints(p: WaypointsSpec) -> None:
 
 
 def _check_recorded(p: RecordedSpec) -> None:
-    if len(p.times) != len(p.points):
-        raise ScenarioError(
-            f"path.times has {len(p.times)} entries but path.points has {len(p.points)}; "
-            "they must match"
-        )
-    if p.velocities is not None and len(p.velocities) != len(p.times):
-        raise ScenarioError(
-            f"path.times has {len(p.times)} entries but path.velocities has "
-            f"{len(p.velocities)}; they must match"
-        )
-    if not p.times:
+    if not p.times and not p.points:
         raise ScenarioError("path.times must have at least 1 sample, got none")
-    d = np.diff(p.times)
-    if np.any(d <= 0):
-        i = int(np.flatnonzero(d <= 0)[0]) + 1
-        raise ScenarioError(
-            f"path.times must be strictly increasing, got {show(p.times[i])} "
-            f"after {show(p.times[i - 1])}"
-        )
+    _check_samples(p.times, {"points": p.points, "velocities": p.velocities})
 
 
 def _check_live(s: Scenario, live: LiveSpec) -> None:
